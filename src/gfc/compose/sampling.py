@@ -1,0 +1,70 @@
+"""Sampling a whole plan from a factor graph."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from gfc.compose.field import ComposedField
+from gfc.compose.samplers import SAMPLERS
+from gfc.diffusion.schedule import DEFAULT_SCHEDULE, NoiseSchedule
+from gfc.errors import GFCError, SamplingError
+from gfc.graph.core import FactorGraph, Layout
+
+
+@dataclass
+class SampleResult:
+    samples: dict[str, np.ndarray]   # free node -> (N, dim)
+    seconds: float                   # the sampler's own wall time (graph already compiled)
+    evaluations: int                 # composed-field evaluations
+    layout: Layout
+
+
+def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler: str = "mcmc",
+                seed: int = 0, schedule: NoiseSchedule = DEFAULT_SCHEDULE, compensate: bool = True,
+                progress: bool = False, dtype: torch.dtype = torch.float32,
+                **sampler_options: Any) -> SampleResult:
+    """Draw ``n`` candidate plans. Same seed, same samples."""
+    if sampler not in SAMPLERS:
+        raise GFCError(f"unknown sampler {sampler!r} (choose from {', '.join(SAMPLERS)})")
+    if n < 1:
+        raise GFCError(f"the number of candidates must be >= 1, got {n}")
+    if steps < 1:
+        raise GFCError(f"steps must be >= 1, got {steps}")
+    layout = graph if isinstance(graph, Layout) else graph.compile(compensate=compensate,
+                                                                     dtype=dtype)
+    gen = torch.Generator().manual_seed(int(seed))
+    sigmas = schedule.sigmas(steps)
+    x = torch.randn(n, layout.free_dim, generator=gen, dtype=layout.dtype) * float(sigmas[0])
+    obs_noise = torch.randn(n, int(layout.obs_idx.numel()), generator=gen, dtype=layout.dtype)
+    field = ComposedField(layout, obs_noise=obs_noise)
+    bar = tqdm(total=steps + (1 if sampler == "mcmc" else 0), desc=f"sample ({sampler})",
+               disable=not progress, leave=False)
+    t0 = time.perf_counter()
+    with torch.inference_mode():
+        x = SAMPLERS[sampler](field, x, sigmas, generator=gen, progress=bar.update,
+                              **sampler_options)
+    seconds = time.perf_counter() - t0
+    bar.close()
+    samples = layout.split(x)
+    bad = [name for name, a in samples.items() if not np.isfinite(a).all()]
+    if bad:
+        counts = {name: int((~np.isfinite(samples[name])).any(-1).sum()) for name in bad}
+        raise SamplingError(
+            "sampling produced NaN/inf values in node(s) "
+            + ", ".join(f"{k} ({v} of {n} candidates)" for k, v in counts.items())
+            + f" with sampler {sampler!r}; a factor's score diverged (check spatial weights, "
+            "covariances or the checkpoint)")
+    return SampleResult(samples, seconds, field.evaluations, layout)
+
+
+def sample_graph(graph: FactorGraph, n: int, *, steps: int = 50, sampler: str = "mcmc",
+                 seed: int = 0, **sampler_options: Any) -> dict[str, np.ndarray]:
+    """``n`` samples of every sampled node: {node: (n, dim)}."""
+    return sample_plan(graph, n, steps=steps, sampler=sampler, seed=seed,
+                       **sampler_options).samples
