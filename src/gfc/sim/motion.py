@@ -1,0 +1,122 @@
+"""Collision-free joint-space motion with OMPL (RRT-Connect), checked on the planning scene.
+
+Edge checking: OMPL's discrete motion validator checks states every
+``resolution * maximum_extent`` along an edge. We set it so that consecutive checked states are
+at most ``EDGE_STEP`` rad apart (L2 over the 7 joints). No point of an arm or of what it holds is
+farther than ~1.1 m from any joint axis, so a step moves every point by at most
+``sqrt(7) * 1.1 * EDGE_STEP`` ≈ 0.9 cm: less than a 1 cm wall plus a finger's thickness, so no
+wall of 1 cm can be jumped over (tests/test_sim_motion.py checks one).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from gfc.geometry import Array
+from gfc.sim.arm import Q_HIGH, Q_LOW, Q_MARGIN
+from gfc.sim.planning import PlanningScene, Query
+
+EDGE_STEP = 0.003  # rad
+
+
+def _ompl():  # imported lazily: the bindings are heavy and print at interpreter exit
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
+    ou.setLogLevel(ou.LogLevel.LOG_ERROR)
+    return ob, og, ou
+
+
+@dataclass
+class PlanStats:
+    calls: int = 0
+    solved: int = 0
+    seconds: float = 0.0
+
+
+STATS = PlanStats()
+
+
+@dataclass
+class PlanResult:
+    path: list[Array] | None
+    reason: str = ""
+    seconds: float = 0.0
+
+
+def edge_free(ps: PlanningScene, arm: str, q0: Array, q1: Array, query: Query,
+              step: float = EDGE_STEP) -> bool:
+    """Check the straight joint-space edge q0 -> q1 at the planner's resolution."""
+    n = max(1, int(np.ceil(np.linalg.norm(q1 - q0) / step)))
+    for t in np.linspace(0.0, 1.0, n + 1)[1:]:
+        if not ps.free({arm: q0 + t * (q1 - q0)}, query):
+            return False
+    return True
+
+
+def plan_joint_path(ps: PlanningScene, arm: str, q_start: Array, q_goal: Array, query: Query,
+                    timeout: float = 3.0, seed: int = 0, simplify: float = 0.3) -> PlanResult:
+    """A collision-free joint path from q_start to q_goal (both included), or a reason."""
+    t0 = time.perf_counter()
+    STATS.calls += 1
+    try:
+        q_start = np.asarray(q_start, dtype=float)
+        q_goal = np.asarray(q_goal, dtype=float)
+        if not ps.free({arm: q_start}, query):
+            return PlanResult(None, "start configuration in collision")
+        if not ps.free({arm: q_goal}, query):
+            return PlanResult(None, "goal configuration in collision")
+        if edge_free(ps, arm, q_start, q_goal, query):
+            STATS.solved += 1
+            return PlanResult([q_start, q_goal])
+        ob, og, ou = _ompl()
+        ou.RNG.setSeed(int(seed) + 1)
+        space = ob.RealVectorStateSpace(7)
+        bounds = ob.RealVectorBounds(7)
+        for i in range(7):
+            bounds.setLow(i, float(min(Q_LOW[i] + Q_MARGIN, q_start[i], q_goal[i])))
+            bounds.setHigh(i, float(max(Q_HIGH[i] - Q_MARGIN, q_start[i], q_goal[i])))
+        space.setBounds(bounds)
+        ss = og.SimpleSetup(space)
+
+        def valid(s: object) -> bool:
+            q = np.array([s[i] for i in range(7)])  # type: ignore[index]
+            return ps.free({arm: q}, query)
+
+        ss.setStateValidityChecker(valid)
+        si = ss.getSpaceInformation()
+        si.setStateValidityCheckingResolution(EDGE_STEP / space.getMaximumExtent())
+        start, goal = space.allocState(), space.allocState()
+        for i in range(7):
+            start[i] = float(q_start[i])
+            goal[i] = float(q_goal[i])
+        ss.setStartAndGoalStates(start, goal)
+        planner = og.RRTConnect(si)
+        planner.setRange(0.6)
+        ss.setPlanner(planner)
+        solved = ss.solve(timeout)
+        if not solved or not ss.haveExactSolutionPath():
+            return PlanResult(None, f"no collision-free path found in {timeout:.1f} s")
+        if simplify > 0:
+            ss.simplifySolution(simplify)
+        p = ss.getSolutionPath()
+        path = [np.array([p.getState(k)[i] for i in range(7)]) for k in range(p.getStateCount())]
+        path[0], path[-1] = q_start, q_goal
+        STATS.solved += 1
+        return PlanResult(path)
+    finally:
+        STATS.seconds += time.perf_counter() - t0
+
+
+def densify(path: list[Array], max_step: Array) -> list[Array]:
+    """Resample a joint path so that no joint moves more than max_step between samples."""
+    out = [np.asarray(path[0], dtype=float)]
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        n = max(1, int(np.ceil(np.max(np.abs(b - a) / max_step))))
+        for t in np.linspace(0, 1, n + 1)[1:]:
+            out.append(a + t * (b - a))
+    return out

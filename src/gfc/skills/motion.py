@@ -1,0 +1,119 @@
+"""Motion building blocks the skill executors share (transit, straight-line, grasp, release).
+
+Each raises :class:`gfc.skills.base.Failure` with the right type, or SimulationFailure.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gfc import geometry as gm
+from gfc.geometry import Array
+from gfc.sim.arm import FINGER_OPEN
+from gfc.sim.planning import Query
+from gfc.sim.world import Held, World
+from gfc.skills.base import PLANNING_TIMEOUT, fail1, fail2, fail3
+
+APPROACH = 0.10  # m, pre-grasp / pre-place stand-off
+LIFT = 0.10
+
+
+def gripper_query(world: World, arm: str) -> Query:
+    """Only the gripper links of ``arm`` (and what it holds) are checked: is a pose itself OK?"""
+    return world.query((arm,))
+
+
+def solve_target(world: World, arm: str, X_WE: Array, query: Query, what: str,
+                 q_seed: Array | None = None) -> Array:
+    """A collision-free IK solution for X_WE; Type 1 if unreachable or if the gripper (or what
+    it holds) collides there whatever the arm does, Type 2 if only the arm links collide."""
+    ps = world.sync_planning()
+    q_any = world.ik(arm, X_WE, None, q_seed=q_seed)
+    if q_any is None:
+        raise fail1(f"no IK for the {what} pose")
+    q = world.ik(arm, X_WE, query, q_seed=q_any)
+    if q is not None:
+        return q
+    contacts = ps.contacts({arm: q_any}, query)
+    gripper_or_held = [c for c in contacts
+                       if _is_gripper_or_held(c.a, arm, query) or _is_gripper_or_held(c.b, arm,
+                                                                                      query)]
+    if gripper_or_held:
+        c = gripper_or_held[0]
+        raise fail1(f"the {what} pose is in collision ({c.a} vs {c.b})")
+    c = contacts[0] if contacts else None
+    detail = f" ({c.a} vs {c.b})" if c else ""
+    raise fail2(f"every IK solution for the {what} pose collides{detail}")
+
+
+def _is_gripper_or_held(label: str, arm: str, query: Query) -> bool:
+    if label.startswith(f"{arm}:"):
+        return int(label.split(":")[1]) >= 7
+    return any(c.obj == label for c in query.carry.values())
+
+
+def transit(world: World, arm: str, q_goal: Array, query: Query, what: str) -> None:
+    """Plan a collision-free joint path to q_goal and execute it (Type 2 if none found)."""
+    world.sync_planning()
+    res = world.plan(arm, q_goal, query, timeout=PLANNING_TIMEOUT)
+    if res.path is None:
+        raise fail2(f"motion to the {what} pose: {res.reason}")
+    world.execute_path({arm: res.path})
+    check_holding(world, arm)
+
+
+def straight(world: World, arm: str, X_WE_goal: Array, query: Query | None, what: str,
+             blocked_type: str = "type2") -> None:
+    """Straight-line end-effector motion (approach, lift, retreat)."""
+    world.sync_planning()
+    path, reason = world.cartesian_path(arm, X_WE_goal, query)
+    if path is None:
+        if blocked_type == "type1":
+            raise fail1(f"{what}: {reason}")
+        raise fail2(f"{what}: {reason}")
+    world.execute_path({arm: path})
+
+
+def check_holding(world: World, arm: str) -> None:
+    if world.held[arm] is not None:
+        why = world.grip_check(arm)
+        if why:
+            world.held[arm] = None
+            raise fail3(why)
+
+
+def close_on(world: World, arm: str, obj: str) -> Held:
+    """Close the fingers; Type 3 unless both fingers touch ``obj``."""
+    world.set_gripper(arm, 0.0, steps=160)
+    left, right = world.finger_contacts(arm, obj)
+    if not (left and right):
+        width = world.finger_width(arm)
+        raise fail3(f"grasp did not close on {obj} (finger contacts {left}/{right}, "
+                    f"width {width * 100:.1f} cm)")
+    X_EO = gm.inverse(world.ee_pose(arm)) @ world.object_pose(obj)
+    held = Held(obj, X_EO)
+    world.held[arm] = held
+    return held
+
+
+def open_gripper(world: World, arm: str) -> None:
+    world.set_gripper(arm, FINGER_OPEN, steps=120)
+
+
+def backed_off(X_WE: Array, distance: float) -> Array:
+    """X_WE moved back along its own approach axis (-z of E)."""
+    return X_WE @ gm.make((0.0, 0.0, -distance))
+
+
+def raised(X_WE: Array, dz: float) -> Array:
+    X = X_WE.copy()
+    X[2, 3] += dz
+    return X
+
+
+def arm_for_pose_is_free(world: World, arm: str) -> bool:
+    return world.held[arm] is None
+
+
+def moved(a: Array, b: Array) -> float:
+    return float(np.linalg.norm(gm.position(a) - gm.position(b)))

@@ -1,0 +1,122 @@
+"""Move: the gripper (with what it holds) reaches an end-effector pose (S5.3).
+
+Parameters: X_BE, the end-effector pose in the acting arm's base frame B. ``execute_parallel``
+runs two Moves of one step together; when both arms hold the same object (the pot), the
+object is carried rigidly: its path is a straight line / geodesic and each arm follows it by
+IK, and the two targets must keep the two grasps' relative transform (else Type 1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gfc import geometry as gm
+from gfc.geometry import Array
+from gfc.sim.world import World
+from gfc.skills.base import (
+    ParamSpace,
+    Skill,
+    SkillOutcome,
+    SkillSpec,
+    fail1,
+    fail2,
+    fail3,
+    run_guarded,
+)
+from gfc.skills.motion import check_holding, solve_target, transit
+
+RIGID_POS_TOL = 0.01
+RIGID_ROT_TOL = 0.05
+
+
+class Move(Skill):
+    spec = SkillSpec(
+        name="move",
+        args=(),
+        params=ParamSpace("pose", "arm_base", 9, (-0.9, -0.9, -0.05), (0.9, 0.9, 0.9),
+                          description="X_BE: end-effector pose in the acting arm's base frame"),
+        pre=("obj", "ee"),
+        effect=("obj", "ee"),
+        description="move the gripper and the object it holds to a pose",
+    )
+
+    @staticmethod
+    def execute(world: World, arm: str, X_BE: Array) -> SkillOutcome:
+        def body() -> str:
+            X_WE = world.X_WB[arm] @ np.asarray(X_BE, dtype=float)
+            query = world.query((arm,))
+            q = solve_target(world, arm, X_WE, query, "move")
+            transit(world, arm, q, query, "move")
+            check_holding(world, arm)
+            return ""
+
+        return run_guarded("move", world, body)
+
+    @staticmethod
+    def execute_parallel(world: World, targets: dict[str, Array]) -> SkillOutcome:
+        """Two Moves in one step: ``targets`` maps arm -> X_BE."""
+        def body() -> str:
+            arms = tuple(targets)
+            X_WE = {a: world.X_WB[a] @ np.asarray(X, dtype=float) for a, X in targets.items()}
+            objs = {a: world.held[a].obj for a in arms if world.held[a] is not None}  # type: ignore
+            shared = len(arms) == 2 and len(objs) == 2 and len(set(objs.values())) == 1
+            if not shared:
+                # independent: one after the other, each avoiding the other's current pose
+                for a in arms:
+                    q = solve_target(world, a, X_WE[a], world.query((a,)), f"{a} move")
+                    transit(world, a, q, world.query((a,)), f"{a} move")
+                return ""
+            a0, a1 = arms
+            h0, h1 = world.held[a0], world.held[a1]
+            assert h0 is not None and h1 is not None
+            X_WO_goal = X_WE[a0] @ h0.X_EO
+            X_WO_goal_1 = X_WE[a1] @ h1.X_EO
+            dp, dr = gm.pose_distance(X_WO_goal, X_WO_goal_1)
+            if dp > RIGID_POS_TOL or dr > RIGID_ROT_TOL:
+                raise fail1(f"the two move targets break the rigid grasp transform "
+                            f"({dp * 100:.1f} cm, {dr:.2f} rad)")
+            carry_dual(world, (a0, a1), X_WO_goal)
+            return ""
+
+        return run_guarded("move", world, body)
+
+
+def carry_dual(world: World, arms: tuple[str, str], X_WO_goal: Array, step: float = 0.01,
+               lift_first: float = 0.0) -> None:
+    """Carry an object held by both arms along a straight line to X_WO_goal."""
+    a0, a1 = arms
+    h0, h1 = world.held[a0], world.held[a1]
+    assert h0 is not None and h1 is not None
+    ps = world.sync_planning()
+    X_WO0 = world.object_pose(h0.obj)
+    # the nominal object pose as the grippers see it now (what the IK will reproduce)
+    X_WO0 = world.ee_pose(a0) @ h0.X_EO
+    X_E1O = gm.inverse(world.ee_pose(a1)) @ X_WO0  # keep the current hand-to-hand transform
+    dp, dr = gm.pose_distance(X_WO0, X_WO_goal)
+    n = max(1, int(np.ceil(max(dp / step, dr / 0.03))))
+    q = {a: world.arm_q(a) for a in arms}
+    paths: dict[str, list[Array]] = {a: [q[a]] for a in arms}
+    query = world.query(arms)
+    for t in np.linspace(0, 1, n + 1)[1:]:
+        X_WO = gm.interpolate(X_WO0, X_WO_goal, float(t))
+        for a, X_EO in ((a0, h0.X_EO), (a1, X_E1O)):
+            X = X_WO @ gm.inverse(X_EO)
+            q_new = ps.arms[a].ik(X, q[a], world.rng, restarts=0)
+            if q_new is None:
+                if t == 1.0:
+                    raise fail1(f"no IK for the {a} arm at the carry target")
+                raise fail2(f"no IK for the {a} arm along the carry")
+            if np.max(np.abs(q_new - q[a])) > 0.35:
+                raise fail2(f"IK branch jump for the {a} arm along the carry")
+            q[a] = q_new
+            paths[a].append(q_new)
+        if not ps.free(dict(q), query):
+            c = ps.contacts(dict(q), query)[0]
+            if t == 1.0:
+                raise fail1(f"carry target in collision ({c.a} vs {c.b})")
+            raise fail2(f"carry blocked ({c.a} vs {c.b})")
+    world.execute_path(paths, speed=0.25)
+    for a in arms:
+        why = world.grip_check(a, tol_pos=0.03, tol_rot=0.3)
+        if why:
+            raise fail3(why)

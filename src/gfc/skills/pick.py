@@ -1,0 +1,87 @@
+"""Pick: the gripper picks an object up from where it rests (S5.1).
+
+Parameters: the grasp X_OG (pose of the gripper frame E in the object frame O when grasped).
+Execution: collision-free transit to a pre-grasp 10 cm back along the approach axis,
+straight-line approach, close the fingers (friction grasp), lift 10 cm straight up.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gfc import geometry as gm
+from gfc.geometry import Array
+from gfc.sim.objects import KINDS
+from gfc.sim.world import World
+from gfc.skills.base import ParamSpace, Skill, SkillOutcome, SkillSpec, fail1, fail3, run_guarded
+from gfc.skills.motion import (
+    APPROACH,
+    LIFT,
+    backed_off,
+    close_on,
+    raised,
+    solve_target,
+    straight,
+    transit,
+)
+
+
+class Pick(Skill):
+    spec = SkillSpec(
+        name="pick",
+        args=("obj",),
+        params=ParamSpace("pose", "object", 9, (-0.25, -0.25, -0.25), (0.25, 0.25, 0.25),
+                          description="grasp X_OG: gripper frame E in the object frame O"),
+        pre=("obj", "ee"),
+        effect=("obj", "ee"),
+        description="pick an object up from its support with a friction grasp",
+    )
+
+    @staticmethod
+    def execute(world: World, arm: str, obj: str, X_OG: Array) -> SkillOutcome:
+        def body() -> str:
+            if world.held[arm] is not None:
+                raise fail1(f"{arm} arm already holds {world.held[arm].obj}")  # type: ignore
+            if world.holder_of(obj):
+                raise fail1(f"{obj} is held by the {world.holder_of(obj)[0]} arm")
+            X_WO0 = world.object_pose(obj)
+            X_WG = X_WO0 @ np.asarray(X_OG, dtype=float)
+            query = world.query((arm,))
+            q_grasp = solve_target(world, arm, X_WG, query, "grasp")
+            q_pre = solve_target(world, arm, backed_off(X_WG, APPROACH), query, "pre-grasp",
+                                 q_seed=q_grasp)
+            transit(world, arm, q_pre, query, "pre-grasp")
+            straight(world, arm, X_WG, query, "approach")
+            close_on(world, arm, obj)
+            straight(world, arm, raised(world.ee_pose(arm), LIFT), None, "lift")
+            why = world.grip_check(arm)
+            if why:
+                world.held[arm] = None
+                raise fail3(why)
+            if world.object_pose(obj)[2, 3] < X_WO0[2, 3] + LIFT / 2:
+                world.held[arm] = None
+                raise fail3(f"{obj} did not come up with the gripper")
+            return ""
+
+        return run_guarded("pick", world, body)
+
+    @staticmethod
+    def propose(kind: str, rng: np.random.Generator) -> Array:
+        """A broad random grasp: top-down or sideways, anywhere over the object's bounds."""
+        lo, hi = KINDS[kind].aabb_O()
+        p = rng.uniform(lo, hi)
+        if rng.random() < 0.7:  # from above: E's z points down
+            R = gm.rot_z(rng.uniform(-np.pi, np.pi)) @ gm.rot_x(np.pi)
+            p[2] = hi[2] - rng.uniform(0.005, 0.03)
+        else:
+            R = gm.rot_z(rng.uniform(-np.pi, np.pi)) @ gm.rot_y(np.pi / 2) \
+                @ gm.rot_z(rng.choice([0.0, np.pi / 2]))
+        return gm.make(p, R)
+
+
+def top_grasp(z_O: float, yaw: float = 0.0, x: float = 0.0, y: float = 0.0) -> Array:
+    """A top-down grasp at (x, y, z_O) in O; fingers close along O's rotated y by ``yaw``.
+
+    E's z points down (-z of O), E's y (finger travel) along O's (cos(yaw+90°), sin(yaw+90°)).
+    """
+    return gm.make((x, y, z_O), gm.rot_z(yaw) @ gm.rot_x(np.pi))

@@ -1,0 +1,96 @@
+"""Place: put the held object at a pose in the place target's frame (S5.2).
+
+Parameters: X_TO, the object's pose in the target's support frame T (the table: the world frame,
+top at z = 0; a box: the centre of its floor's top face, see gfc.sim.predicates.support_frame).
+Execution: transit to 8 cm above the goal, straight descent, open, straight retreat; success
+if the object then rests on the table / inside the box and is no longer held.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gfc import geometry as gm
+from gfc.geometry import Array
+from gfc.sim import predicates as pr
+from gfc.sim.planning import Query, allow
+from gfc.sim.world import World
+from gfc.skills.base import ParamSpace, Skill, SkillOutcome, SkillSpec, fail1, fail3, run_guarded
+from gfc.skills.motion import backed_off, open_gripper, raised, solve_target, straight, transit
+
+PRE_PLACE = 0.08
+SUPPORT_PENETRATION = 0.012  # how deep a placement may dig into its support (m)
+
+
+def target_frame(world: World, target: str) -> Array:
+    """X_WT of a place target ("table" or a box name)."""
+    if target == "table":
+        return pr.support_frame(None)
+    return pr.support_frame(world.kinds[target], world.object_pose(target))
+
+
+class Place(Skill):
+    spec = SkillSpec(
+        name="place",
+        args=("obj", "target"),
+        params=ParamSpace("pose", "target", 9, (-0.6, -0.95, -0.02), (0.9, 0.95, 0.3),
+                          description="X_TO: the object's pose in the target's support frame"),
+        pre=("obj", "ee", "target"),
+        effect=("obj", "ee"),
+        description="place the held object on the table or into a box",
+    )
+
+    @staticmethod
+    def execute(world: World, arm: str, obj: str, target: str, X_TO: Array) -> SkillOutcome:
+        def body() -> str:
+            held = world.held[arm]
+            if held is None or held.obj != obj:
+                raise fail1(f"{arm} arm does not hold {obj}")
+            X_WO = target_frame(world, target) @ np.asarray(X_TO, dtype=float)
+            kind = world.kinds[obj]
+            # the placement itself: may touch (but not dig into) its support
+            lo, _ = pr.world_aabb(kind, gm.inverse(target_frame(world, target)) @ X_WO)
+            if lo[2] < -SUPPORT_PENETRATION:
+                raise fail1(f"placement digs {-lo[2] * 100:.1f} cm into the {target}")
+            X_WE = X_WO @ gm.inverse(held.X_EO)
+            q_place = solve_target(world, arm, X_WE, world.query((arm,), (target, obj)),
+                                   "place")
+            query = world.query((arm,))
+            q_pre = solve_target(world, arm, raised(X_WE, PRE_PLACE), query, "pre-place",
+                                 q_seed=q_place)
+            transit(world, arm, q_pre, query, "pre-place")
+            descend = Query((arm,), query.carry, allow((obj, target)), 0.0)
+            straight(world, arm, X_WE, descend, "descent")
+            open_gripper(world, arm)
+            world.held[arm] = None
+            X_now = world.ee_pose(arm)
+            straight(world, arm, backed_off(X_now, PRE_PLACE), None, "retreat")
+            world.settle_until_still(240)
+            X_WO_now = world.object_pose(obj)
+            if target == "table":
+                ok = pr.on_table(kind, X_WO_now)
+            else:
+                ok = pr.in_box(kind, X_WO_now, world.kinds[target], world.object_pose(target))
+            if not ok:
+                raise fail3(f"{obj} did not come to rest {'on' if target == 'table' else 'in'} "
+                            f"the {target}")
+            return ""
+
+        return run_guarded("place", world, body)
+
+    @staticmethod
+    def propose(world: World, obj: str, target: str, rng: np.random.Generator) -> Array:
+        """A random placement: keep the object's current roll/pitch, random yaw and spot."""
+        held = [h for h in world.held.values() if h is not None and h.obj == obj]
+        X_WO = world.object_pose(obj)
+        R = gm.rot_z(rng.uniform(-np.pi, np.pi)) @ X_WO[:3, :3] if not held else X_WO[:3, :3]
+        kind = world.kinds[obj]
+        if target == "table":
+            xy = rng.uniform((0.15, -0.8), (0.8, 0.8))
+        else:
+            ix, iy = pr.BOX_INNER[world.kinds[target]]
+            xy = rng.uniform((-ix / 4, -iy / 4), (ix / 4, iy / 4))
+        X = gm.make((xy[0], xy[1], 0.0), R)
+        lo, _ = pr.world_aabb(kind, X)
+        X[2, 3] = -lo[2] + 0.005
+        return X

@@ -1,0 +1,71 @@
+"""ReGrasp: the acting arm grasps an object the other arm holds; the other releases (S5.4).
+
+Parameters: the new grasp X_OG in the object frame (as Pick). Execution: transit to a pre-grasp
+10 cm back along the approach axis (the other arm and the object are obstacles), straight
+approach, close, the other arm opens and retreats 8 cm along its own approach axis; success if
+the object then stays in the acting gripper.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gfc.geometry import Array
+from gfc.sim.world import World
+from gfc.skills.base import ParamSpace, Skill, SkillOutcome, SkillSpec, fail1, fail3, run_guarded
+from gfc.skills.motion import (
+    APPROACH,
+    backed_off,
+    close_on,
+    open_gripper,
+    solve_target,
+    straight,
+    transit,
+)
+from gfc.skills.pick import Pick
+
+RETREAT = 0.08
+
+
+class ReGrasp(Skill):
+    spec = SkillSpec(
+        name="regrasp",
+        args=("obj",),
+        params=ParamSpace("pose", "object", 9, (-0.25, -0.25, -0.25), (0.25, 0.25, 0.25),
+                          description="grasp X_OG of the receiving gripper in the object frame"),
+        pre=("obj", "other_ee", "ee"),
+        effect=("ee", "other_ee"),
+        description="hand-over: take an object from the other arm's gripper",
+    )
+
+    @staticmethod
+    def execute(world: World, arm: str, obj: str, X_OG: Array) -> SkillOutcome:
+        def body() -> str:
+            giver = world.other(arm)
+            if world.held[arm] is not None:
+                raise fail1(f"{arm} arm already holds {world.held[arm].obj}")  # type: ignore
+            gh = world.held[giver]
+            if gh is None or gh.obj != obj:
+                raise fail1(f"{obj} is not held by the {giver} arm")
+            X_WG = world.object_pose(obj) @ np.asarray(X_OG, dtype=float)
+            query = world.query((arm,))
+            q_grasp = solve_target(world, arm, X_WG, query, "re-grasp")
+            q_pre = solve_target(world, arm, backed_off(X_WG, APPROACH), query,
+                                 "pre-re-grasp", q_seed=q_grasp)
+            transit(world, arm, q_pre, query, "pre-re-grasp")
+            straight(world, arm, X_WG, query, "re-grasp approach")
+            close_on(world, arm, obj)
+            open_gripper(world, giver)
+            world.held[giver] = None
+            straight(world, giver, backed_off(world.ee_pose(giver), RETREAT), None,
+                     "giver retreat")
+            world.settle(60)
+            why = world.grip_check(arm)
+            if why:
+                world.held[arm] = None
+                raise fail3(why)
+            return ""
+
+        return run_guarded("regrasp", world, body)
+
+    propose = Pick.propose
