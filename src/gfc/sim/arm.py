@@ -83,7 +83,8 @@ class KinematicArm:
         return q
 
     def ik(self, X_WE: Array, q_seed: Array | None = None, rng: np.random.Generator | None = None,
-           restarts: int = 12, refine: int = 3, accept: object = None) -> Array | None:
+           restarts: int = 12, refine: int = 3, accept: object = None,
+           use_home: bool = True) -> Array | None:
         """Joint angles reaching X_WE within 1 mm / 0.01 rad, or None.
 
         Tries the seed first (continuity), then random restarts. ``accept(q) -> bool`` (e.g. a
@@ -96,7 +97,8 @@ class KinematicArm:
         rng = rng if rng is not None else np.random.default_rng(0)
         pos, quat = gm.to_pybullet(X_WE)
         seeds = [np.asarray(q_seed, dtype=float)] if q_seed is not None else []
-        seeds.append(HOME_Q)
+        if use_home or not seeds:
+            seeds.append(HOME_Q)
         try:
             for k in range(len(seeds) + restarts):
                 q0 = seeds[k] if k < len(seeds) else rng.uniform(Q_LOW, Q_HIGH)

@@ -137,8 +137,8 @@ def _open_box(inner_x: float, inner_y: float, height: float, mass: float = 1.0) 
 BOX_HEIGHT = 0.06
 HAMMER_BOX_INNER = (0.36, 0.20)
 SMALL_BOX_INNER = (0.14, 0.14)
-MUG_RADIUS = 0.032
-MUG_HEIGHT = 0.085
+MUG_RADIUS = 0.045
+MUG_HEIGHT = 0.09
 POT_RADIUS = 0.09
 POT_HEIGHT = 0.10
 

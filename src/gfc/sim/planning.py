@@ -1,6 +1,6 @@
 """The planning scene: a kinematic copy of the world in its own DIRECT client.
 
-It holds the table, both arms and every object (as static bodies). Before a query it is synced
+It holds the table, both arms and every object. It is never stepped. Before a query it is synced
 from the live world (object poses, arm joints); held objects ride on their gripper through the
 grasp transform X_EO. It answers IK (:class:`gfc.sim.arm.KinematicArm`) and collision queries;
 the live physics world is never teleported for a query.
@@ -99,7 +99,9 @@ class PlanningScene:
             self.names[body] = arm
         self.objects: dict[str, int] = {}
         for o in scene.objects:
-            body = create_body(self.client, KINDS[o.kind], o.X_WO, static=True,
+            # movable objects get their mass: Bullet reports no contacts between two static
+            # bodies, and a carried object must collide with everything (never stepped)
+            body = create_body(self.client, KINDS[o.kind], o.X_WO, static=o.static,
                                collision_only=True)
             self.objects[o.name] = body
             self.names[body] = o.name

@@ -117,7 +117,7 @@ def pour_aligned(kind_src: str, X_W_src: Array, kind_dst: str, X_W_dst: Array,
 
 
 def poured(kind_src: str, X_W_src: Array, kind_dst: str, X_W_dst: Array,
-           radius: float = 0.035) -> bool:
+           radius: float = MUG_RADIUS) -> bool:
     """Source tilted past horizontal with its lip (the opening's lowest rim point) above the
     target's opening, target upright and below it."""
     axis = feature_dir(kind_src, "axis", X_W_src)

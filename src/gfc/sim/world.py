@@ -105,6 +105,8 @@ class World:
         self.names.update({b: n for n, b in self.arms.items()})
         self.names[self.table] = "table"
         self.targets: dict[str, Array] = {a: HOME_Q.copy() for a in self.arms}
+        self.target_vel: dict[str, Array] = {a: np.zeros(7) for a in self.arms}
+        self.max_tracking_error = 0.0
         self.finger_targets: dict[str, float] = {a: FINGER_OPEN for a in self.arms}
         self.held: dict[str, Held | None] = {a: None for a in self.arms}
         self.planning = PlanningScene(scene)
@@ -167,7 +169,8 @@ class World:
         for arm, body in self.arms.items():
             pb.setJointMotorControlArray(
                 body, ARM_JOINTS, pb.POSITION_CONTROL, targetPositions=self.targets[arm].tolist(),
-                forces=MAX_TORQUE.tolist(), positionGains=[0.2] * 7, velocityGains=[1.0] * 7,
+                targetVelocities=self.target_vel[arm].tolist(), forces=MAX_TORQUE.tolist(),
+                positionGains=[0.3] * 7, velocityGains=[1.0] * 7,
                 physicsClientId=self.client)
             w = self.finger_targets[arm]
             pb.setJointMotorControlArray(
@@ -255,7 +258,7 @@ class World:
         path = [q]
         for t in np.linspace(0, 1, n + 1)[1:]:
             X = gm.interpolate(X0, X_WE_goal, float(t))
-            q_new = kin.ik(X, q, self.rng, restarts=0)
+            q_new = kin.ik(X, q, self.rng, restarts=0, refine=6, use_home=False)
             if q_new is None:
                 return None, "no IK along the straight-line motion"
             if np.max(np.abs(q_new - q)) > 0.35:
@@ -269,20 +272,40 @@ class World:
 
     # ------------------------------------------------------------------ execution
     def execute_path(self, paths: dict[str, list[Array]], settle_steps: int = 200,
-                     speed: float = VEL_FRACTION) -> None:
-        """Track joint paths (one per arm, executed simultaneously) with position control."""
+                     speed: float = VEL_FRACTION,
+                     watch: tuple[tuple[str, str], ...] = ()) -> set[tuple[str, str]]:
+        """Track joint paths (one per arm, executed simultaneously) with position control.
+
+        Returns the ``watch`` pairs (names) that touched at any step of the execution.
+        """
+        touched: set[tuple[str, str]] = set()
         dense = {a: densify(p, MAX_VEL * speed * DT) for a, p in paths.items()}
         n = max(len(p) for p in dense.values())
         for k in range(n):
             for a, p in dense.items():
-                self.targets[a] = p[min(k, len(p) - 1)]
+                i = min(k, len(p) - 1)
+                self.targets[a] = p[i]
+                self.target_vel[a] = (p[i + 1] - p[i]) / DT if i + 1 < len(p) else np.zeros(7)
             self._apply_motors()
             self.step(1)
+            for pair in watch:
+                if pair not in touched and self.touching(*pair):
+                    touched.add(pair)
+            if k % 10 == 0:
+                err = max(float(np.max(np.abs(self.arm_q(a) - self.targets[a]))) for a in dense)
+                self.max_tracking_error = max(self.max_tracking_error, err)
+        for a in dense:
+            self.target_vel[a] = np.zeros(7)
+        self._apply_motors()
         for _ in range(settle_steps // 10):
             err = max(np.max(np.abs(self.arm_q(a) - self.targets[a])) for a in paths)
             if err < 2e-3:
                 break
             self.step(10)
+            for pair in watch:
+                if pair not in touched and self.touching(*pair):
+                    touched.add(pair)
+        return touched
 
     def set_gripper(self, arm: str, width_each: float, steps: int = 120) -> None:
         self.finger_targets[arm] = width_each

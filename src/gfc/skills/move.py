@@ -101,7 +101,7 @@ def carry_dual(world: World, arms: tuple[str, str], X_WO_goal: Array, step: floa
         X_WO = gm.interpolate(X_WO0, X_WO_goal, float(t))
         for a, X_EO in ((a0, h0.X_EO), (a1, X_E1O)):
             X = X_WO @ gm.inverse(X_EO)
-            q_new = ps.arms[a].ik(X, q[a], world.rng, restarts=0)
+            q_new = ps.arms[a].ik(X, q[a], world.rng, restarts=0, refine=6, use_home=False)
             if q_new is None:
                 if t == 1.0:
                     raise fail1(f"no IK for the {a} arm at the carry target")

@@ -85,3 +85,48 @@ def top_grasp(z_O: float, yaw: float = 0.0, x: float = 0.0, y: float = 0.0) -> A
     E's z points down (-z of O), E's y (finger travel) along O's (cos(yaw+90°), sin(yaw+90°)).
     """
     return gm.make((x, y, z_O), gm.rot_z(yaw) @ gm.rot_x(np.pi))
+
+
+def execute_parallel(world: World, grasps: dict[str, tuple[str, Array]]) -> SkillOutcome:
+    """Two Picks in one step (``grasps``: arm -> (obj, X_OG)).
+
+    Each arm approaches and closes in turn; an object grasped by both arms is then lifted by
+    both together (a rigid two-handed carry), any other by its own arm.
+    """
+    from gfc.skills.move import carry_dual
+
+    def body() -> str:
+        arms = tuple(grasps)
+        X_WO0 = {}
+        for arm, (obj, X_OG) in grasps.items():
+            if world.held[arm] is not None:
+                raise fail1(f"{arm} arm already holds {world.held[arm].obj}")  # type: ignore
+            X_WO0[obj] = world.object_pose(obj)
+            X_WG = X_WO0[obj] @ np.asarray(X_OG, dtype=float)
+            query = world.query((arm,))
+            q_grasp = solve_target(world, arm, X_WG, query, f"{arm} grasp")
+            q_pre = solve_target(world, arm, backed_off(X_WG, APPROACH), query,
+                                 f"{arm} pre-grasp", q_seed=q_grasp)
+            transit(world, arm, q_pre, query, f"{arm} pre-grasp")
+            straight(world, arm, X_WG, query, f"{arm} approach")
+            close_on(world, arm, obj)
+        objs = {grasps[a][0] for a in arms}
+        if len(arms) == 2 and len(objs) == 1:
+            obj = objs.pop()
+            carry_dual(world, arms, gm.make((0, 0, LIFT)) @ world.object_pose(obj))
+        else:
+            for arm in arms:
+                straight(world, arm, raised(world.ee_pose(arm), LIFT), None, f"{arm} lift")
+        for arm in arms:
+            why = world.grip_check(arm)
+            if why:
+                raise fail3(why)
+        for obj, X in X_WO0.items():
+            if world.object_pose(obj)[2, 3] < X[2, 3] + LIFT / 2:
+                raise fail3(f"{obj} did not come up with the grippers")
+        return ""
+
+    return run_guarded("pick", world, body)
+
+
+Pick.execute_parallel = staticmethod(execute_parallel)  # type: ignore[attr-defined]

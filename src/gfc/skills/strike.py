@@ -1,0 +1,61 @@
+"""Strike: hit the nail with the hammer head (S5.7). No learned parameters.
+
+Pre-condition (its spatial factor): the hammer's striking face points down, directly above the
+nail's top (gfc.sim.predicates.head_aligned), and the nail stands over the brick. The effect is
+a deterministic motion: the hammer is driven straight down, fast, to 1 cm below the nail top.
+Success (the ``struck`` predicate) needs the hammer to touch the nail during the strike.
+"""
+
+from __future__ import annotations
+
+from gfc import geometry as gm
+from gfc.sim import predicates as pr
+from gfc.sim.world import World
+from gfc.skills.base import ParamSpace, Skill, SkillOutcome, SkillSpec, fail1, fail3, run_guarded
+from gfc.skills.motion import check_holding
+
+OVERSHOOT = 0.01
+
+
+class Strike(Skill):
+    spec = SkillSpec(
+        name="strike",
+        args=("tool", "obj", "target"),
+        params=ParamSpace("none", "", 0, description="deterministic strike, no parameters"),
+        pre=("tool", "obj", "target", "ee"),
+        effect=("obj",),
+        learned=False,
+        description="strike the nail with the hammer head, the nail over the brick",
+    )
+
+    @staticmethod
+    def execute(world: World, arm: str, hammer: str = "hammer", nail: str = "nail",
+                brick: str = "brick") -> SkillOutcome:
+        def body() -> str:
+            h = world.held[arm]
+            if h is None or h.obj != hammer:
+                raise fail1(f"{arm} arm does not hold the {hammer}")
+            X_h, X_n = world.object_pose(hammer), world.object_pose(nail)
+            ok, why = pr.head_aligned(X_h, X_n)
+            if not ok:
+                raise fail1(f"strike pre-condition: {why}")
+            if not pr.nail_over_brick(X_n, world.object_pose(brick)):
+                raise fail1("strike pre-condition: the nail is not standing over the brick")
+            face = pr.feature_point("hammer", "face", X_h)
+            top = pr.feature_point("nail", "top", X_n)
+            drop = float(face[2] - top[2]) + OVERSHOOT
+            X_goal = gm.make((0.0, 0.0, -drop)) @ world.ee_pose(arm)
+            world.sync_planning()
+            path, reason = world.cartesian_path(arm, X_goal, None, step=0.005)
+            if path is None:
+                raise fail1(f"strike motion: {reason}")
+            hits = world.execute_path({arm: path}, settle_steps=60, speed=0.9,
+                                      watch=((hammer, nail),))
+            if not hits:
+                raise fail3("the hammer head did not hit the nail")
+            check_holding(world, arm)
+            world.events.append({"event": "struck", "hammer": hammer, "nail": nail,
+                                 "brick": brick})
+            return ""
+
+        return run_guarded("strike", world, body)
