@@ -197,6 +197,17 @@ def _kinds() -> dict[str, ObjectKind]:
         Part("box", (0.32, 0.022, 0.022), (0, 0, 0.011), 0.12, name="handle"),
         Part("box", (0.022, 0.12, 0.022), (0.149, 0.049, 0.011), 0.05, name="hook"),
     ), (0.25, 0.25, 0.3, 1), points={"tip": (0.16, 0.109, 0.011)})
+    # test fixtures: a 1 cm wall, and a closed cage (roof + four walls, open at the bottom)
+    k["wall"] = ObjectKind("wall", (Part("box", (0.01, 0.5, 0.12), (0, 0, 0.06), 1.0),),
+                           (0.6, 0.6, 0.6, 1), static=True)
+    c, h = 0.30, 0.30
+    k["cage"] = ObjectKind("cage", (
+        Part("box", (c + 0.02, c + 0.02, 0.01), (0, 0, h + 0.005), 1.0, name="roof"),
+        Part("box", (0.01, c, h), (c / 2 + 0.005, 0, h / 2), 1.0, name="wall+x"),
+        Part("box", (0.01, c, h), (-c / 2 - 0.005, 0, h / 2), 1.0, name="wall-x"),
+        Part("box", (c + 0.02, 0.01, h), (0, c / 2 + 0.005, h / 2), 1.0, name="wall+y"),
+        Part("box", (c + 0.02, 0.01, h), (0, -c / 2 - 0.005, h / 2), 1.0, name="wall-y"),
+    ), (0.6, 0.6, 0.6, 0.5), static=True)
     return k
 
 

@@ -1,0 +1,110 @@
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gfc import geometry as gm
+from gfc.errors import GFCError
+from gfc.sim.motion import edge_free, plan_joint_path
+from gfc.sim.planning import Query
+from gfc.sim.render import render_rgb
+from gfc.sim.scene import TASKS, ObjectSpec, SceneSpec, make_task_scene, on_table
+from gfc.sim.world import World
+
+
+@pytest.fixture(scope="module")
+def hammer_world():
+    w = World(make_task_scene("hammer_place", 0))
+    yield w
+    w.close()
+
+
+def test_scenes_are_seeded_plain_data():
+    a, b = make_task_scene("hammer_nail", 3), make_task_scene("hammer_nail", 3)
+    c = make_task_scene("hammer_nail", 4)
+    assert a.to_dict() == b.to_dict()
+    assert a.to_dict() != c.to_dict()
+    assert SceneSpec.from_dict(a.to_dict()).to_dict() == a.to_dict()
+    assert {"box1", "box2", "box3", "lid", "cube", "hammer", "nail", "brick"} <= set(a.names)
+    with pytest.raises(GFCError):
+        make_task_scene("no_such_task", 0)
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_world_builds_and_objects_rest_where_specified(task):
+    spec = make_task_scene(task, 1)
+    with World(spec) as w:
+        for o in spec.objects:  # object frame = COM frame: no hidden offset
+            dp, dr = gm.pose_distance(w.object_pose(o.name), o.X_WO)
+            assert dp < 0.005 and dr < 0.05, (o.name, dp, dr)
+
+
+def test_reach_layout_needs_a_handover(hammer_world):
+    w = hammer_world
+    w.sync_planning()
+    X_WE = w.object_pose("hammer") @ gm.make((-0.05, 0, 0), gm.rot_x(np.pi))
+    assert w.ik("left", X_WE) is not None
+    assert w.ik("right", X_WE) is None
+    box = w.object_pose("box") @ gm.make((0, 0, 0.1), gm.rot_x(np.pi))
+    assert w.ik("right", box) is not None
+    assert w.ik("left", box) is None
+
+
+def test_ik_recipe_solves_reachable_poses(hammer_world):
+    w = hammer_world
+    kin = w.planning.arms["left"]
+    rng = np.random.default_rng(0)
+    solved = 0
+    for _ in range(30):
+        q = rng.uniform(kin_low := np.array([-2.5, -1.5, -2.5, -2.8, -2.5, 0.2, -2.5]),
+                        -kin_low * np.array([1, 1, 1, 0, 1, 0, 1]) + np.array(
+                            [0, 0, 0, -0.2, 0, 3.4, 0]))
+        X = kin.fk(q)
+        q_sol = kin.ik(X, None, rng)
+        if q_sol is not None:
+            dp, dr = gm.pose_distance(kin.fk(q_sol), X)
+            assert dp < 1e-3 and dr < 1e-2
+            solved += 1
+    assert solved >= 28
+
+
+def test_home_is_collision_free(hammer_world):
+    w = hammer_world
+    ps = w.sync_planning()
+    for arm in ("left", "right"):
+        assert ps.free({arm: w.arm_q(arm)}, w.query((arm,)))
+
+
+def test_one_cm_wall_cannot_be_skipped():
+    spec = SceneSpec("wall", 0, [ObjectSpec("wall", "wall", on_table("wall", 0.5, 0.4))])
+    with World(spec) as w:
+        ps = w.sync_planning()
+        kin = ps.arms["left"]
+        q0 = kin.ik(gm.make((0.44, 0.4, 0.05), gm.rot_x(np.pi)), None)
+        q1 = kin.ik(gm.make((0.56, 0.4, 0.05), gm.rot_x(np.pi)), q0)
+        assert q0 is not None and q1 is not None
+        query = Query(("left",))
+        assert ps.free({"left": q0}, query) and ps.free({"left": q1}, query)
+        assert not edge_free(ps, "left", q0, q1, query)
+        res = plan_joint_path(ps, "left", q0, q1, query, timeout=5.0)
+        assert res.path is not None, res.reason
+        for a, b in zip(res.path[:-1], res.path[1:], strict=True):
+            assert edge_free(ps, "left", a, b, query)
+
+
+def test_render_shows_a_scene(hammer_world, tmp_path):
+    img = render_rgb(hammer_world, 640, 480)
+    assert img.shape == (480, 640, 3)
+    assert img.std() > 10
+
+
+def test_cli_render_writes_png(tmp_path):
+    out = tmp_path / "scene.png"
+    r = subprocess.run([sys.executable, "-m", "gfc.cli", "render", "pot_reorient", "--seed", "2",
+                        "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert out.stat().st_size > 10_000
+    r = subprocess.run([sys.executable, "-m", "gfc.cli", "render", "bogus", "--out",
+                        str(out)], capture_output=True, text=True)
+    assert r.returncode == 2 and "unknown task" in r.stderr
