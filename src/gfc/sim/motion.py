@@ -20,6 +20,11 @@ from gfc.sim.arm import Q_HIGH, Q_LOW, Q_MARGIN
 from gfc.sim.planning import PlanningScene, Query
 
 EDGE_STEP = 0.003  # rad
+#: transit clearance: away from its endpoints a path keeps this distance (m) from obstacles, so
+#: that tracking errors under load do not touch what the plan avoided
+CLEARANCE = 0.01
+#: within this joint distance (rad) of the start or goal, plain non-penetration suffices
+NEAR_ENDPOINT = 0.25
 
 
 def _ompl():  # imported lazily: the bindings are heavy and print at interpreter exit
@@ -58,6 +63,11 @@ def edge_free(ps: PlanningScene, arm: str, q0: Array, q1: Array, query: Query,
     return True
 
 
+def _edge_ok(ok, q0: Array, q1: Array, step: float = EDGE_STEP) -> bool:  # noqa: ANN001
+    n = max(1, int(np.ceil(np.linalg.norm(q1 - q0) / step)))
+    return all(ok(q0 + t * (q1 - q0)) for t in np.linspace(0.0, 1.0, n + 1)[1:])
+
+
 def plan_joint_path(ps: PlanningScene, arm: str, q_start: Array, q_goal: Array, query: Query,
                     timeout: float = 3.0, seed: int = 0, simplify: float = 0.3) -> PlanResult:
     """A collision-free joint path from q_start to q_goal (both included), or a reason."""
@@ -70,7 +80,14 @@ def plan_joint_path(ps: PlanningScene, arm: str, q_start: Array, q_goal: Array, 
             return PlanResult(None, "start configuration in collision")
         if not ps.free({arm: q_goal}, query):
             return PlanResult(None, "goal configuration in collision")
-        if edge_free(ps, arm, q_start, q_goal, query):
+        wide = Query(query.arms, query.carry, query.allow, max(query.margin, CLEARANCE))
+
+        def ok(q: Array) -> bool:
+            if min(np.linalg.norm(q - q_start), np.linalg.norm(q - q_goal)) < NEAR_ENDPOINT:
+                return ps.free({arm: q}, query)
+            return ps.free({arm: q}, wide)
+
+        if _edge_ok(ok, q_start, q_goal):
             STATS.solved += 1
             return PlanResult([q_start, q_goal])
         ob, og, ou = _ompl()
@@ -84,8 +101,7 @@ def plan_joint_path(ps: PlanningScene, arm: str, q_start: Array, q_goal: Array, 
         ss = og.SimpleSetup(space)
 
         def valid(s: object) -> bool:
-            q = np.array([s[i] for i in range(7)])  # type: ignore[index]
-            return ps.free({arm: q}, query)
+            return ok(np.array([s[i] for i in range(7)]))  # type: ignore[index]
 
         ss.setStateValidityChecker(valid)
         si = ss.getSpaceInformation()

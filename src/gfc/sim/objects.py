@@ -200,7 +200,7 @@ def _kinds() -> dict[str, ObjectKind]:
     # test fixtures: a 1 cm wall, and a closed cage (roof + four walls, open at the bottom)
     k["wall"] = ObjectKind("wall", (Part("box", (0.01, 0.5, 0.12), (0, 0, 0.06), 1.0),),
                            (0.6, 0.6, 0.6, 1), static=True)
-    c, h = 0.30, 0.30
+    c, h = 0.40, 0.30
     k["cage"] = ObjectKind("cage", (
         Part("box", (c + 0.02, c + 0.02, 0.01), (0, 0, h + 0.005), 1.0, name="roof"),
         Part("box", (0.01, c, h), (c / 2 + 0.005, 0, h / 2), 1.0, name="wall+x"),

@@ -129,7 +129,8 @@ def make_task_scene(task: str, seed: int = 0) -> SceneSpec:
         X_b1 = on_table("hammer_box", 0.45 + _jit(rng, 0.02), 0.62 + _jit(rng, 0.02),
                         _jit(rng, 0.1))
         add(ObjectSpec("box1", "hammer_box", X_b1))
-        add(ObjectSpec("hammer", "hammer", in_box_pose("hammer", X_b1, -0.01, 0.0, box_kind="hammer_box")))
+        add(ObjectSpec("hammer", "hammer", in_box_pose("hammer", X_b1, -0.01, 0.0,
+                                                            box_kind="hammer_box")))
         lid_z = BOX_HEIGHT - float(KINDS["hammer_box"].com[2]) + KINDS["lid"].bottom
         add(ObjectSpec("lid", "lid", X_b1 @ gm.make((0, 0, lid_z))))
         X_b2 = on_table("box", 0.68 + _jit(rng, 0.02), 0.30 + _jit(rng, 0.02), _jit(rng, 0.1))

@@ -35,8 +35,8 @@ from gfc.sim.arm import (
     MAX_VEL,
 )
 from gfc.sim.motion import PlanResult, densify, plan_joint_path
-from gfc.sim.planning import Carry, PlanningScene, Query, allow, create_table, load_panda
 from gfc.sim.objects import KINDS, create_body
+from gfc.sim.planning import Carry, PlanningScene, Query, allow, create_table, load_panda
 from gfc.sim.scene import SceneSpec
 
 DT = 1.0 / 240.0

@@ -19,7 +19,7 @@ import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Any, ClassVar
 
 import numpy as np
@@ -30,7 +30,7 @@ from gfc.geometry import Array
 from gfc.sim.world import SimulationFailure, World
 
 
-class Status(str, Enum):
+class Status(StrEnum):
     SUCCESS = "success"
     TYPE1 = "type1"
     TYPE2 = "type2"

@@ -4,8 +4,8 @@ Pre-condition (its spatial factor): the source's opening 3–20 cm above the tar
 within 10 cm of its axis, the target upright (gfc.sim.predicates.pour_aligned). Effect: a
 deterministic tilt of 120° about the horizontal axis through the source's opening, turning its
 lip toward the target (straight above it: sideways, about the horizontal line from the
-gripper to the mug's axis, i.e. a wrist roll for a handle grasp). Success (``poured``): the source ends tilted past horizontal with its lip
-above the target's opening. Where no straight-line tilt exists (joint limits), the tilted
+gripper to the mug's axis). Success (``poured``): the source ends tilted past horizontal with
+its lip above the target's opening. Where no straight-line tilt exists (joint limits), the tilted
 pose is reached by a planned collision-free motion instead.
 """
 

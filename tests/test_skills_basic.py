@@ -1,0 +1,163 @@
+"""Pick / Place / Move / ReGrasp: hand-chosen parameters that succeed, and failures of the
+right type (unreachable -> type1, only through an obstacle -> type2, cannot hold -> type3)."""
+
+import numpy as np
+import pytest
+
+from gfc import geometry as gm
+from gfc.sim import predicates as pr
+from gfc.sim.scene import ObjectSpec, SceneSpec, make_task_scene, on_table
+from gfc.sim.world import World
+from gfc.skills.base import Status
+from gfc.skills.move import Move
+from gfc.skills.pick import Pick, top_grasp
+from gfc.skills.place import Place
+from gfc.skills.regrasp import ReGrasp
+from gfc.skills.scripted import HAMMER_NEAR_HEAD, HAMMER_TAIL, HANDOVER_X_WO
+
+CUBE_TOP = top_grasp(0.0)
+
+
+def _cube_scene(with_cage: bool = False) -> SceneSpec:
+    objs = [ObjectSpec("cube", "cube", on_table("cube", 0.35, 0.35)),
+            ObjectSpec("box", "box", on_table("box", 0.45, 0.10))]
+    if with_cage:
+        objs.append(ObjectSpec("caged", "cube", on_table("cube", 0.65, 0.75)))
+        objs.append(ObjectSpec("cage", "cage", on_table("cage", 0.60, 0.75)))
+    return SceneSpec("cube_test", 0, objs)
+
+
+@pytest.fixture()
+def cube_world():
+    w = World(_cube_scene(with_cage=True))
+    yield w
+    w.close()
+
+
+def test_spec_declarations():
+    assert Pick.spec.params.dim == 9 and Pick.spec.params.frame == "object"
+    assert Place.spec.params.frame == "target" and Move.spec.params.frame == "arm_base"
+    assert ReGrasp.spec.pre == ("obj", "other_ee", "ee")
+    X = top_grasp(0.01, 0.3)
+    assert np.allclose(Pick.spec.params.from_vector(Pick.spec.params.to_vector(X)), X)
+
+
+def test_pick_and_place_cube_succeed(cube_world):
+    w = cube_world
+    o = Pick.execute(w, "left", "cube", CUBE_TOP)
+    assert o.ok, o
+    assert pr.held_by_w(w, "cube", "left")
+    assert o.object_poses["cube"][2, 3] > 0.08
+    o = Place.execute(w, "left", "cube", "box", gm.make((0.0, 0.0, 0.0235)))
+    assert o.ok, o
+    assert pr.in_box_w(w, "cube", "box") and pr.upright_w(w, "cube")
+    assert w.held["left"] is None
+
+
+def test_pick_unreachable_is_type1(cube_world):
+    o = Pick.execute(cube_world, "right", "caged", CUBE_TOP)  # far out of the right arm's reach
+    assert o.status is Status.TYPE1 and "IK" in o.reason
+
+
+def test_pick_inside_cage_is_type2(cube_world):
+    o = Pick.execute(cube_world, "left", "caged", CUBE_TOP)
+    assert o.status is Status.TYPE2, o
+
+
+def test_pick_that_cannot_hold_is_type3(cube_world):
+    # fingers close beside the cube: a grasp that cannot hold it
+    o = Pick.execute(cube_world, "left", "cube", top_grasp(0.0, np.pi / 2, x=0.0, y=0.06))
+    assert o.status is Status.TYPE3, o
+    assert cube_world.held["left"] is None
+
+
+def test_place_failures(cube_world):
+    w = cube_world
+    assert Place.execute(w, "left", "cube", "table", np.eye(4)).status is Status.TYPE1  # not held
+    assert Pick.execute(w, "left", "cube", CUBE_TOP).ok
+    dig = gm.make((0.5, 0.4, 0.0))  # half the cube below the table top
+    assert Place.execute(w, "left", "cube", "table", dig).status is Status.TYPE1
+    far = gm.make((0.85, -0.9, 0.0225))
+    assert Place.execute(w, "left", "cube", "table", far).status is Status.TYPE1
+    caged = gm.make((0.50, 0.75, 0.0235))
+    assert Place.execute(w, "left", "cube", "table", caged).status is Status.TYPE2
+    # released over the box wall from above: falls off, does not end in the box
+    over_wall = gm.make((0.09, 0.0, 0.10))
+    o = Place.execute(w, "left", "cube", "box", over_wall)
+    assert o.status is Status.TYPE3, o
+
+
+def test_move_outcomes(cube_world):
+    w = cube_world
+    X_BE = gm.make((0.45, 0.0, 0.3), gm.rot_x(np.pi))
+    assert Move.execute(w, "left", X_BE).ok
+    dp, _ = gm.pose_distance(w.X_BE("left"), X_BE)
+    assert dp < 0.01
+    assert Move.execute(w, "left", gm.make((1.2, 0, 0.3), gm.rot_x(np.pi))).status \
+        is Status.TYPE1
+    inside = gm.inverse(w.X_WB["left"]) @ gm.make((0.50, 0.75, 0.12), gm.rot_x(np.pi))
+    assert Move.execute(w, "left", inside).status is Status.TYPE2
+
+
+def test_timeout_and_simulator_exception_are_type3():
+    with World(_cube_scene()) as w:
+        w.budget.max_steps = 0
+        real = w.budget
+
+        class Tiny:  # a step budget of 5 steps for the next skill
+            def __setattr__(self, k, v):
+                object.__setattr__(self, k, 5 if k == "max_steps" else v)
+
+        tiny = Tiny()
+        tiny.used = real.used
+        w.budget = tiny  # type: ignore[assignment]
+        o = Move.execute(w, "left", gm.make((0.45, 0.0, 0.3), gm.rot_x(np.pi)))
+        assert o.status is Status.TYPE3 and "budget" in o.reason
+        w.budget = real
+        import pybullet as pb
+
+        pb.disconnect(w.client)
+        o = Pick.execute(w, "left", "cube", CUBE_TOP)
+        assert o.status is Status.TYPE3 and "exception" in o.reason
+
+
+@pytest.fixture()
+def handover_world():
+    w = World(make_task_scene("hammer_place", 0))
+    assert Pick.execute(w, "left", "hammer", HAMMER_NEAR_HEAD).ok
+    X_BE = gm.inverse(w.X_WB["left"]) @ HANDOVER_X_WO @ HAMMER_NEAR_HEAD
+    assert Move.execute(w, "left", X_BE).ok
+    yield w
+    w.close()
+
+
+def test_regrasp_succeeds(handover_world):
+    w = handover_world
+    o = ReGrasp.execute(w, "right", "hammer", HAMMER_TAIL)
+    assert o.ok, o
+    assert pr.held_by_w(w, "hammer", "right") and w.held["left"] is None
+
+
+def test_regrasp_failures(handover_world):
+    w = handover_world
+    assert ReGrasp.execute(w, "left", "hammer", HAMMER_TAIL).status is Status.TYPE1
+    far = gm.make((0.6, 0.0, 0.0)) @ top_grasp(0.0)  # 0.6 m past the head: unreachable
+    assert ReGrasp.execute(w, "right", "hammer", far).status is Status.TYPE1
+    # from below, through the left hand holding the hammer: the gripper collides -> type1;
+    # beside the handle: the fingers close on nothing -> type3
+    miss = top_grasp(0.0, 0.0, x=-0.27)
+    o = ReGrasp.execute(w, "right", "hammer", miss)
+    assert o.status is Status.TYPE3, o
+    assert w.held["left"] is not None  # the giver still holds it
+
+
+def test_regrasp_blocked_is_type2():
+    spec = make_task_scene("hammer_place", 0)
+    # a cage standing around the receiving arm's shoulder: every way to reach goes through it
+    spec.objects.append(ObjectSpec("cage", "cage", on_table("cage", 0.05, -0.40)))
+    with World(spec) as w:
+        assert Pick.execute(w, "left", "hammer", HAMMER_NEAR_HEAD).ok
+        X_BE = gm.inverse(w.X_WB["left"]) @ HANDOVER_X_WO @ HAMMER_NEAR_HEAD
+        assert Move.execute(w, "left", X_BE).ok
+        o = ReGrasp.execute(w, "right", "hammer", HAMMER_TAIL)
+        assert o.status is Status.TYPE2, o

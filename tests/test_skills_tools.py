@@ -1,0 +1,132 @@
+"""Strike, Pour, Push, Pull: hand-chosen parameters that succeed, and typed failures."""
+
+import numpy as np
+import pytest
+
+from gfc import geometry as gm
+from gfc.sim import predicates as pr
+from gfc.sim.objects import KINDS, MUG_RADIUS
+from gfc.sim.scene import ObjectSpec, SceneSpec, on_table
+from gfc.sim.world import World
+from gfc.skills.base import Status
+from gfc.skills.move import Move
+from gfc.skills.pick import Pick, top_grasp
+from gfc.skills.pour import Pour
+from gfc.skills.push_pull import Pull, Push
+from gfc.skills.scripted import HAMMER_TAIL
+from gfc.skills.strike import Strike
+
+FACE_DOWN = np.column_stack([(1, 0, 0), (0, 0, 1), (0, -1, 0)]).astype(float)
+
+
+def _strike_world() -> World:
+    s = SceneSpec("strike_test", 0, [
+        ObjectSpec("brick", "brick", on_table("brick", 0.5, -0.15)),
+        ObjectSpec("nail", "nail", on_table("nail", 0.5, -0.15, z0=0.06)),
+        ObjectSpec("hammer", "hammer", on_table("hammer", 0.55, -0.55))])
+    w = World(s)
+    assert Pick.execute(w, "right", "hammer", HAMMER_TAIL).ok
+    return w
+
+
+def _hammer_above_nail(w: World, dz: float, dx: float = 0.0):
+    top = pr.feature_point("nail", "top", w.object_pose("nail"))
+    p = top + np.array([dx, 0, dz]) - FACE_DOWN @ KINDS["hammer"].point_O("face")
+    X_WO = gm.make(p, FACE_DOWN)
+    return Move.execute(w, "right", gm.inverse(w.X_WB["right"]) @ X_WO
+                        @ gm.inverse(w.held["right"].X_EO))
+
+
+def test_strike_succeeds_when_aligned():
+    with _strike_world() as w:
+        assert _hammer_above_nail(w, 0.05).ok
+        assert pr.head_aligned(w.object_pose("hammer"), w.object_pose("nail"))[0]
+        o = Strike.execute(w, "right")
+        assert o.ok, o
+        assert pr.struck_w(w)
+
+
+def test_strike_misaligned_is_type1():
+    with _strike_world() as w:
+        assert _hammer_above_nail(w, 0.05, dx=0.06).ok
+        o = Strike.execute(w, "right")
+        assert o.status is Status.TYPE1 and "off the nail" in o.reason
+        assert not pr.struck_w(w)
+        assert Strike.execute(w, "left").status is Status.TYPE1  # holds no hammer
+
+
+def _pour_world() -> World:
+    s = SceneSpec("pour_test", 0, [
+        ObjectSpec("mug_pink", "mug_pink", on_table("mug_pink", 0.45, 0.35, np.pi * 0.75)),
+        ObjectSpec("mug_green", "mug_green", on_table("mug_green", 0.5, 0.0, np.pi))])
+    w = World(s)
+    handle = np.array([MUG_RADIUS + 0.02, 0, 0.045]) - KINDS["mug_pink"].com
+    G = gm.make(handle, np.column_stack([(0, 0, 1), (0, 1, 0), (-1, 0, 0)]).astype(float)
+                @ gm.rot_y(-np.pi / 4))
+    assert Pick.execute(w, "left", "mug_pink", G).ok
+    return w
+
+
+@pytest.mark.parametrize("offset, expect", [(0.0, Status.SUCCESS), (0.25, Status.TYPE1)])
+def test_pour(offset, expect):
+    with _pour_world() as w:
+        op = KINDS["mug_pink"].point_O("opening")
+        b = pr.feature_point("mug_green", "opening", w.object_pose("mug_green"))
+        R = gm.rot_z(np.pi * 0.75)
+        X_WO = gm.make(b + np.array([0, offset, 0.12]) - R @ op, R)
+        assert Move.execute(w, "left", gm.inverse(w.X_WB["left"]) @ X_WO
+                            @ gm.inverse(w.held["left"].X_EO)).ok
+        o = Pour.execute(w, "left", "mug_pink", "mug_green")
+        assert o.status is expect, o
+        assert pr.poured_w(w, "mug_pink", "mug_green") == (expect is Status.SUCCESS)
+
+
+def _hook_world() -> World:
+    s = SceneSpec("hook_test", 0, [ObjectSpec("hook", "hook", on_table("hook", 0.35, 0.55)),
+                                   ObjectSpec("cube", "cube", on_table("cube", 0.65, 0.25))])
+    w = World(s)
+    assert Pick.execute(w, "left", "hook", top_grasp(0.0, 0.0, x=-0.1)).ok
+    return w
+
+
+def _hook_params(w: World, radial_back: float, r: float, lateral: float = 0.045):
+    c = gm.inverse(w.X_WB["left"]) @ w.object_pose("cube")
+    th = float(np.arctan2(c[1, 3], c[0, 3]))
+    u, n = np.array([np.cos(th), np.sin(th)]), np.array([-np.sin(th), np.cos(th)])
+    p = c[:2, 3] - u * radial_back - n * lateral
+    return np.array([p[0], p[1], r, th]), u
+
+
+def _radial(w: World, X0) -> float:
+    c0 = gm.inverse(w.X_WB["left"]) @ X0
+    c1 = gm.inverse(w.X_WB["left"]) @ w.object_pose("cube")
+    u = c0[:2, 3] / np.linalg.norm(c0[:2, 3])
+    return float((c1[:2, 3] - c0[:2, 3]) @ u)
+
+
+def test_pull_brings_the_cube_closer():
+    with _hook_world() as w:
+        X0 = w.object_pose("cube")
+        params, _ = _hook_params(w, 0.0565, 0.15)  # hook bar just beyond the cube
+        o = Pull.execute(w, "left", "hook", "cube", params)
+        assert o.ok, o
+        assert _radial(w, X0) < -0.08
+        assert pr.on_table_w(w, "cube")
+
+
+def test_push_sends_the_cube_away():
+    with _hook_world() as w:
+        X0 = w.object_pose("cube")
+        params, _ = _hook_params(w, 0.1535, 0.10)  # hook bar just before the cube
+        o = Push.execute(w, "left", "hook", "cube", params)
+        assert o.ok, o
+        assert _radial(w, X0) > 0.04
+
+
+def test_hook_failures():
+    with _hook_world() as w:
+        params, _ = _hook_params(w, 0.0565, 0.15, lateral=0.25)  # bar misses the cube
+        assert Pull.execute(w, "left", "hook", "cube", params).status is Status.TYPE1
+        assert Push.execute(w, "left", "hook", "cube", np.array([1.3, 0.0, 0.1, 0.0])).status \
+            is Status.TYPE1  # unreachable
+        assert Pull.execute(w, "right", "hook", "cube", params).status is Status.TYPE1
