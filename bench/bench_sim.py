@@ -99,7 +99,8 @@ def main() -> None:
     print(f"IK (DESIGN §6 recipe, kinematic copy):      {_fmt(ik_times)}  solved {ik_ok}/200")
     print(f"collision check (contacts):                {_fmt(cc, 1e6, 'us')}")
     print(f"collision check (1 cm clearance):          {_fmt(cc_wide, 1e6, 'us')}")
-    print(f"motion planning (OMPL RRT-Connect):        {_fmt(plans)}  solved {plan_ok}/{len(plans)}")
+    print(f"motion planning (OMPL RRT-Connect):        {_fmt(plans)}  "
+          f"solved {plan_ok}/{len(plans)}")
     for key, xs in sorted(per_skill.items()):
         print(f"skill {key:28s} {_fmt(xs)}  sim steps {statistics.median(steps[key]):.0f}")
     for task, xs in seq.items():
