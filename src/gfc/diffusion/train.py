@@ -1,0 +1,232 @@
+"""Denoising score matching for one skill model (Algorithm 2).
+
+    x_0 ~ D,  σ ~ schedule (log-uniform on [σ_min, σ_max]),  ε ~ N(0, I),  x_σ = x_0 + σ ε
+    loss = E[ λ(σ) ‖ε − ε̂(x_σ, σ)‖² ] / dim,   λ(σ) = (σ² + σ_data²) / σ_data²
+
+λ makes the network's own regression target unit-variance at every σ (see network.py). AdamW
+with a linear warm-up and a cosine decay, gradient-norm clipping, an EMA of the weights (the EMA
+is what checkpoints hold and what samples), all randomness from one seed.
+
+:class:`TrainConfig` holds the defaults of ``gfc train``; tests use the same object.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from gfc.diffusion.checkpoint import checkpoint_paths, write_checkpoint
+from gfc.diffusion.factor import LearnedFactor
+from gfc.diffusion.network import NETWORK_CONFIGS, ScoreNet, build_network
+from gfc.diffusion.schedule import DEFAULT_SCHEDULE, NoiseSchedule
+from gfc.diffusion.signature import FactorSignature
+from gfc.version import __version__
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings; the defaults are those of ``gfc train``."""
+
+    steps: int = 3000
+    batch_size: int = 256
+    lr: float = 1e-3
+    lr_final_ratio: float = 0.05       # cosine decay from lr to lr * lr_final_ratio
+    warmup_steps: int = 100
+    weight_decay: float = 0.01
+    betas: tuple[float, float] = (0.9, 0.99)
+    grad_clip: float = 1.0
+    ema_decay: float = 0.999           # with warm-up: min(ema_decay, (1 + k) / (10 + k))
+    network: str = "GFC-S"
+    sigma_data: float = 0.5            # fixed preconditioning constant, not a data statistic
+    checkpoint_every: int = 1000       # also writes the final checkpoint; 0 = final only
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.steps < 1 or self.batch_size < 1:
+            raise ValueError("steps and batch_size must be >= 1")
+        if self.network not in NETWORK_CONFIGS:
+            raise ValueError(f"unknown network {self.network!r}; known: {sorted(NETWORK_CONFIGS)}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError("ema_decay must be in [0, 1)")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["betas"] = list(self.betas)
+        return d
+
+
+@dataclass
+class TrainResult:
+    model: LearnedFactor               # EMA weights, eval mode
+    seconds: float                     # wall time of the optimisation loop
+    final_loss: float                  # mean loss over the last 10% of steps
+    losses: list[float] = field(repr=False, default_factory=list)
+    checkpoint: Path | None = None     # the meta JSON path, when written
+
+    @property
+    def samples_per_second(self) -> float:
+        return len(self.losses) * self._batch / self.seconds if self.seconds > 0 else 0.0
+
+    _batch: int = field(default=0, repr=False)
+
+
+def loss_weight(sigma: torch.Tensor, sigma_data: float) -> torch.Tensor:
+    """λ(σ) = (σ² + σ_data²) / σ_data²."""
+    return (sigma * sigma + sigma_data**2) / sigma_data**2
+
+
+def dsm_loss(net: ScoreNet, x0: torch.Tensor, sigma: torch.Tensor, eps: torch.Tensor,
+             sigma_data: float) -> torch.Tensor:
+    """Weighted denoising score-matching loss of a batch: x0, eps (B, D), sigma (B,)."""
+    x_t = x0 + sigma[:, None] * eps                                      # (B, D)
+    eps_hat = net(x_t, sigma)                                            # (B, D)
+    per_sample = (eps_hat - eps).square().mean(dim=1)                    # (B,)
+    return (loss_weight(sigma, sigma_data) * per_sample).mean()
+
+
+def _lr_at(step: int, config: TrainConfig) -> float:
+    if step < config.warmup_steps:
+        return config.lr * (step + 1) / config.warmup_steps
+    span = max(1, config.steps - config.warmup_steps)
+    t = min(1.0, (step - config.warmup_steps) / span)
+    ratio = config.lr_final_ratio + (1 - config.lr_final_ratio) * 0.5 * (1 + math.cos(math.pi * t))
+    return config.lr * ratio
+
+
+def _checkpoint_meta(signature: FactorSignature, config: TrainConfig, schedule: NoiseSchedule,
+                     training: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "gfc_version": __version__,
+        "signature": signature.to_dict(),
+        "network": {"config": config.network, "kwargs": dict(NETWORK_CONFIGS[config.network])},
+        "preconditioning": {"kind": "edm-eps", "sigma_data": config.sigma_data,
+                            "c_noise": "log(sigma)/4", "prediction": "eps",
+                            "score": "-eps/sigma"},
+        "normalization": {"kind": "identity"},
+        "schedule": schedule.to_dict(),
+        "training": {"config": config.to_dict(), **training},
+    }
+
+
+def data_hash(x: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(x, dtype=np.float32).tobytes()).hexdigest()
+
+
+def train_model(
+    data: np.ndarray,
+    signature: FactorSignature,
+    *,
+    config: TrainConfig | None = None,
+    schedule: NoiseSchedule = DEFAULT_SCHEDULE,
+    out: str | Path | None = None,
+    progress: bool = False,
+    data_info: dict[str, Any] | None = None,
+    callback: Callable[[int, float], None] | None = None,
+) -> TrainResult:
+    """Train a skill model on ``data`` ((M, dim), in the global normalised coordinates).
+
+    Writes checkpoints to ``out`` (a checkpoint stem, see checkpoint.py) every
+    ``config.checkpoint_every`` steps and at the end, atomically; an interrupted run leaves its
+    last periodic checkpoint (``training.complete = false``). The caller's global RNG state is
+    left untouched.
+    """
+    config = config or TrainConfig()
+    x_all = torch.as_tensor(np.asarray(data, dtype=np.float32))
+    if x_all.ndim != 2 or x_all.shape[1] != signature.dim:
+        raise ValueError(f"data must be (M, {signature.dim}), got {tuple(x_all.shape)}")
+    m = x_all.shape[0]
+    info = {"samples": m, "sha256": data_hash(x_all.numpy()), **(data_info or {})}
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(config.seed)          # initialisation and dropout
+        gen = torch.Generator().manual_seed(config.seed + 1)   # batches, σ and ε
+        net = build_network(signature.nodes, config.network, sigma_data=config.sigma_data)
+        ema = copy.deepcopy(net).eval().requires_grad_(False)
+        net.train()
+        params = [p for p in net.parameters()]
+        ema_params = [p for p in ema.parameters()]
+        decay_params = [p for p in params if p.ndim >= 2]
+        other_params = [p for p in params if p.ndim < 2]
+        opt = torch.optim.AdamW(
+            [{"params": decay_params, "weight_decay": config.weight_decay},
+             {"params": other_params, "weight_decay": 0.0}],
+            lr=config.lr, betas=config.betas)
+
+        losses: list[float] = []
+        started = time.perf_counter()
+
+        def save(step: int, complete: bool) -> Path | None:
+            if out is None:
+                return None
+            training = {"steps_done": step, "complete": complete,
+                        "seconds": round(time.perf_counter() - started, 3),
+                        "final_loss": _tail_mean(losses), "data": info}
+            meta = _checkpoint_meta(signature, config, schedule, training)
+            return write_checkpoint(out, ema.state_dict(), meta)[1]
+
+        bar = tqdm(range(config.steps), desc=f"train {signature.name}", disable=not progress,
+                   dynamic_ncols=True, leave=True)
+        smoothed = float("nan")
+        step = 0
+        try:
+            for step in bar:
+                for g in opt.param_groups:
+                    g["lr"] = _lr_at(step, config)
+                idx = torch.randint(m, (config.batch_size,), generator=gen)
+                x0 = x_all[idx]                                              # (B, D)
+                sigma = schedule.sample_training_sigmas(config.batch_size, gen)  # (B,)
+                eps = torch.randn(x0.shape, generator=gen)                   # (B, D)
+                loss = dsm_loss(net, x0, sigma, eps, config.sigma_data)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                if config.grad_clip > 0:
+                    torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
+                opt.step()
+                decay = min(config.ema_decay, (1 + step) / (10 + step))
+                with torch.no_grad():
+                    torch._foreach_lerp_(ema_params, params, 1.0 - decay)
+                value = loss.item()
+                if not math.isfinite(value):
+                    raise FloatingPointError(f"training loss became {value} at step {step}")
+                losses.append(value)
+                smoothed = value if step == 0 else 0.98 * smoothed + 0.02 * value
+                if progress and step % 50 == 0:
+                    bar.set_postfix(loss=f"{smoothed:.4f}")
+                if callback is not None:
+                    callback(step, value)
+                done = step + 1
+                if config.checkpoint_every and done % config.checkpoint_every == 0 \
+                        and done < config.steps:
+                    save(done, complete=False)
+        finally:
+            bar.close()
+        seconds = time.perf_counter() - started
+        path = save(config.steps, complete=True)
+
+    model = LearnedFactor(ema, signature, schedule,
+                          meta=_checkpoint_meta(signature, config, schedule, {}),
+                          path=checkpoint_paths(out)[1].with_suffix("") if out else None)
+    return TrainResult(model=model, seconds=seconds, final_loss=_tail_mean(losses),
+                       losses=losses, checkpoint=path, _batch=config.batch_size)
+
+
+def _tail_mean(losses: list[float]) -> float:
+    if not losses:
+        return float("nan")
+    tail = losses[-max(1, len(losses) // 10):]
+    return float(sum(tail) / len(tail))
+
+
+def with_overrides(config: TrainConfig, **overrides: Any) -> TrainConfig:
+    """``config`` with the given fields replaced (None values ignored)."""
+    return replace(config, **{k: v for k, v in overrides.items() if v is not None})
