@@ -125,3 +125,30 @@ def test_large_sigma_limit_is_analytic() -> None:
     with torch.no_grad():
         eps = net(x, torch.tensor([100.0]))
     assert torch.allclose(eps, x / 100.0, atol=0.05 * math.sqrt(SIG.dim))
+
+
+def test_folded_node_io_is_the_same_function() -> None:
+    net = _randomised(build_network(SIG.nodes))
+    x, sigma = torch.randn(7, SIG.dim), torch.rand(7) + 0.01
+    with torch.no_grad():
+        loop = net(x, sigma)
+        net.fold_node_io()
+        folded = net(x, sigma)
+        net.train()                       # training drops the folded copy
+        assert net._folded is None
+        net.eval()
+        again = net(x, sigma)
+    torch.testing.assert_close(folded, loop, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(again, loop)
+
+
+def test_score_uses_one_thread_and_restores_the_setting() -> None:
+    f = LearnedFactor(_randomised(build_network(SIG.nodes)), SIG, DEFAULT_SCHEDULE)
+    before = torch.get_num_threads()
+    seen = []
+    handle = f.network.register_forward_hook(lambda *a: seen.append(torch.get_num_threads()))
+    try:
+        f.score(torch.zeros(4, SIG.dim), 0.1)
+    finally:
+        handle.remove()
+    assert seen == [1] and torch.get_num_threads() == before

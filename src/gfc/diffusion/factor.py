@@ -16,6 +16,11 @@ from gfc.errors import CheckpointError, SpecError
 
 _COND_CACHE_SIZE = 1024
 
+INFERENCE_THREADS: int | None = 1
+"""Intra-op threads for a score evaluation (None: leave torch's setting). At the sampler's batch
+sizes one thread is as fast as two on this network, and it cannot be slowed down by another busy
+process, which oversubscribed OpenMP threads are, by orders of magnitude."""
+
 
 class LearnedFactor:
     """A skill model in the global normalised coordinates (DESIGN.md §3).
@@ -32,6 +37,7 @@ class LearnedFactor:
         if tuple(n.dim for n in network.nodes) != signature.node_dims:
             raise ValueError("network and signature disagree on node dims")
         self.network = network.eval().requires_grad_(False)
+        self.network.fold_node_io()
         self.signature = signature
         self.schedule = schedule
         self.meta = meta or {}
@@ -68,8 +74,15 @@ class LearnedFactor:
         sigma = float(sigma)
         if not sigma > 0.0:
             raise ValueError(f"{self.name}: sigma must be > 0, got {sigma}")
-        with torch.no_grad():
-            out = self.network(x.to(torch.float32), self._conditioning(sigma))
+        threads = torch.get_num_threads()
+        if INFERENCE_THREADS is not None and INFERENCE_THREADS != threads:
+            torch.set_num_threads(INFERENCE_THREADS)
+        try:
+            with torch.no_grad():
+                out = self.network(x.to(torch.float32), self._conditioning(sigma))
+        finally:
+            if torch.get_num_threads() != threads:
+                torch.set_num_threads(threads)
         return out.to(x.dtype)
 
     def score(self, x: torch.Tensor, sigma: float) -> torch.Tensor:

@@ -219,6 +219,7 @@ class ScoreNet(nn.Module):
         self.blocks = nn.ModuleList(
             [DiTBlock(hidden_size, num_heads, mlp_ratio, dropout) for _ in range(depth)])
         self.final_layer = FinalLayer(hidden_size)
+        self._folded: tuple[torch.Tensor, ...] | None = None   # see fold_node_io
         self.initialize_weights()
 
     def initialize_weights(self) -> None:
@@ -270,20 +271,55 @@ class ScoreNet(nn.Module):
             final=self.final_layer.modulation(c),
         )
 
-    def forward(self, x: torch.Tensor, sigma: torch.Tensor | Conditioning) -> torch.Tensor:
-        # x: (N, D) noisy sample, sigma: (N,) or (1,) or its Conditioning -> eps: (N, D)
-        cond = sigma if isinstance(sigma, Conditioning) else self.condition(sigma.to(x.dtype))
-        h = x * cond.c_in                                                    # (N, D)
+    def embed_nodes(self, h: torch.Tensor) -> torch.Tensor:
+        # h: (N, D) scaled input -> (N, T, H) tokens with role and position embeddings
+        if self._folded is not None:
+            w_enc, b_enc, _, _ = self._folded
+            return torch.addmm(b_enc, h, w_enc).view(h.shape[0], len(self.nodes), -1)
         tokens = torch.stack(
             [self.encoders[n.key](h[:, sl]) for n, sl in zip(self.nodes, self.slices, strict=True)],
             dim=1)                                                           # (N, T, H)
-        tokens = tokens + self.pos_embed + self.role_embed(self.role_ids)    # (N, T, H)
+        return tokens + self.pos_embed + self.role_embed(self.role_ids)      # (N, T, H)
+
+    def unembed_nodes(self, tokens: torch.Tensor) -> torch.Tensor:
+        # tokens: (N, T, H) -> (N, D), each token decoded to its node's dims
+        if self._folded is not None:
+            _, _, w_dec, b_dec = self._folded
+            return torch.addmm(b_dec, tokens.reshape(tokens.shape[0], -1), w_dec)
+        return torch.cat(
+            [self.decoders[n.key](tokens[:, i]) for i, n in enumerate(self.nodes)], dim=1)
+
+    @torch.no_grad()
+    def fold_node_io(self) -> None:
+        """For inference: fold the per-node encoders (with the role and position embeddings)
+        and decoders into one block-diagonal matrix each, so that a forward pass does one matmul
+        instead of one per node. Same function; undone by ``train()``; call again after changing
+        the weights."""
+        T, H, D = len(self.nodes), self.hidden_size, self.dim
+        w_enc, b_enc = torch.zeros(D, T * H), torch.zeros(T, H)
+        w_dec, b_dec = torch.zeros(T * H, D), torch.zeros(D)
+        emb = self.pos_embed[0] + self.role_embed(self.role_ids)             # (T, H)
+        for i, (n, sl) in enumerate(zip(self.nodes, self.slices, strict=True)):
+            enc, dec = self.encoders[n.key], self.decoders[n.key]
+            w_enc[sl, i * H : (i + 1) * H] = enc.weight.T
+            b_enc[i] = enc.bias + emb[i]
+            w_dec[i * H : (i + 1) * H, sl] = dec.weight.T
+            b_dec[sl] = dec.bias
+        self._folded = (w_enc, b_enc.reshape(-1), w_dec, b_dec)
+
+    def train(self, mode: bool = True) -> ScoreNet:
+        if mode:
+            self._folded = None
+        return super().train(mode)
+
+    def forward(self, x: torch.Tensor, sigma: torch.Tensor | Conditioning) -> torch.Tensor:
+        # x: (N, D) noisy sample, sigma: (N,) or (1,) or its Conditioning -> eps: (N, D)
+        cond = sigma if isinstance(sigma, Conditioning) else self.condition(sigma.to(x.dtype))
+        tokens = self.embed_nodes(x * cond.c_in)                             # (N, T, H)
         for block, mod in zip(self.blocks, cond.blocks, strict=True):
             tokens = block(tokens, mod)                                      # (N, T, H)
         tokens = self.final_layer(tokens, cond.final)                        # (N, T, H)
-        out = torch.cat(
-            [self.decoders[n.key](tokens[:, i]) for i, n in enumerate(self.nodes)],
-            dim=1)                                                           # (N, D)
+        out = self.unembed_nodes(tokens)                                     # (N, D)
         return cond.c_skip * x - cond.c_out * out                            # (N, D)
 
 

@@ -38,7 +38,7 @@ class TrainConfig:
     """Training settings; the defaults are those of ``gfc train``."""
 
     steps: int = 3000
-    batch_size: int = 256
+    batch_size: int = 128
     lr: float = 1e-3
     lr_final_ratio: float = 0.05       # cosine decay from lr to lr * lr_final_ratio
     warmup_steps: int = 100
@@ -50,6 +50,8 @@ class TrainConfig:
     sigma_data: float = 0.5            # fixed preconditioning constant, not a data statistic
     checkpoint_every: int = 1000       # also writes the final checkpoint; 0 = final only
     seed: int = 0
+    threads: int | None = 1            # intra-op threads while training (None: torch's setting);
+    # on 2 cores one thread is nearly as fast as two and immune to oversubscription
 
     def __post_init__(self) -> None:
         if self.steps < 1 or self.batch_size < 1:
@@ -144,74 +146,86 @@ def train_model(
     x_all = torch.as_tensor(np.asarray(data, dtype=np.float32))
     if x_all.ndim != 2 or x_all.shape[1] != signature.dim:
         raise ValueError(f"data must be (M, {signature.dim}), got {tuple(x_all.shape)}")
+    info = {"samples": x_all.shape[0], "sha256": data_hash(x_all.numpy()), **(data_info or {})}
+
+    threads_before = torch.get_num_threads()
+    if config.threads is not None:
+        torch.set_num_threads(config.threads)
+    try:
+        with torch.random.fork_rng(devices=[]):
+            return _train(x_all, signature, config, schedule, out, progress, info, callback)
+    finally:
+        torch.set_num_threads(threads_before)
+
+
+def _train(x_all: torch.Tensor, signature: FactorSignature, config: TrainConfig,
+           schedule: NoiseSchedule, out: str | Path | None, progress: bool, info: dict[str, Any],
+           callback: Callable[[int, float], None] | None) -> TrainResult:
     m = x_all.shape[0]
-    info = {"samples": m, "sha256": data_hash(x_all.numpy()), **(data_info or {})}
+    torch.manual_seed(config.seed)          # initialisation and dropout
+    gen = torch.Generator().manual_seed(config.seed + 1)   # batches, σ and ε
+    net = build_network(signature.nodes, config.network, sigma_data=config.sigma_data)
+    ema = copy.deepcopy(net).eval().requires_grad_(False)
+    net.train()
+    params = [p for p in net.parameters()]
+    ema_params = [p for p in ema.parameters()]
+    decay_params = [p for p in params if p.ndim >= 2]
+    other_params = [p for p in params if p.ndim < 2]
+    opt = torch.optim.AdamW(
+        [{"params": decay_params, "weight_decay": config.weight_decay},
+         {"params": other_params, "weight_decay": 0.0}],
+        lr=config.lr, betas=config.betas)
 
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(config.seed)          # initialisation and dropout
-        gen = torch.Generator().manual_seed(config.seed + 1)   # batches, σ and ε
-        net = build_network(signature.nodes, config.network, sigma_data=config.sigma_data)
-        ema = copy.deepcopy(net).eval().requires_grad_(False)
-        net.train()
-        params = [p for p in net.parameters()]
-        ema_params = [p for p in ema.parameters()]
-        decay_params = [p for p in params if p.ndim >= 2]
-        other_params = [p for p in params if p.ndim < 2]
-        opt = torch.optim.AdamW(
-            [{"params": decay_params, "weight_decay": config.weight_decay},
-             {"params": other_params, "weight_decay": 0.0}],
-            lr=config.lr, betas=config.betas)
+    losses: list[float] = []
+    started = time.perf_counter()
 
-        losses: list[float] = []
-        started = time.perf_counter()
+    def save(step: int, complete: bool) -> Path | None:
+        if out is None:
+            return None
+        training = {"steps_done": step, "complete": complete,
+                    "seconds": round(time.perf_counter() - started, 3),
+                    "final_loss": _tail_mean(losses), "data": info}
+        meta = _checkpoint_meta(signature, config, schedule, training)
+        return write_checkpoint(out, ema.state_dict(), meta)[1]
 
-        def save(step: int, complete: bool) -> Path | None:
-            if out is None:
-                return None
-            training = {"steps_done": step, "complete": complete,
-                        "seconds": round(time.perf_counter() - started, 3),
-                        "final_loss": _tail_mean(losses), "data": info}
-            meta = _checkpoint_meta(signature, config, schedule, training)
-            return write_checkpoint(out, ema.state_dict(), meta)[1]
-
-        bar = tqdm(range(config.steps), desc=f"train {signature.name}", disable=not progress,
-                   dynamic_ncols=True, leave=True)
-        smoothed = float("nan")
-        step = 0
-        try:
-            for step in bar:
-                for g in opt.param_groups:
-                    g["lr"] = _lr_at(step, config)
-                idx = torch.randint(m, (config.batch_size,), generator=gen)
-                x0 = x_all[idx]                                              # (B, D)
-                sigma = schedule.sample_training_sigmas(config.batch_size, gen)  # (B,)
-                eps = torch.randn(x0.shape, generator=gen)                   # (B, D)
-                loss = dsm_loss(net, x0, sigma, eps, config.sigma_data)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                if config.grad_clip > 0:
-                    torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
-                opt.step()
-                decay = min(config.ema_decay, (1 + step) / (10 + step))
-                with torch.no_grad():
-                    torch._foreach_lerp_(ema_params, params, 1.0 - decay)
-                value = loss.item()
-                if not math.isfinite(value):
-                    raise FloatingPointError(f"training loss became {value} at step {step}")
-                losses.append(value)
-                smoothed = value if step == 0 else 0.98 * smoothed + 0.02 * value
-                if progress and step % 50 == 0:
-                    bar.set_postfix(loss=f"{smoothed:.4f}")
-                if callback is not None:
-                    callback(step, value)
-                done = step + 1
-                if config.checkpoint_every and done % config.checkpoint_every == 0 \
-                        and done < config.steps:
-                    save(done, complete=False)
-        finally:
-            bar.close()
-        seconds = time.perf_counter() - started
-        path = save(config.steps, complete=True)
+    bar = tqdm(range(config.steps), desc=f"train {signature.name}", disable=not progress,
+               dynamic_ncols=True, leave=True)
+    smoothed = float("nan")
+    step = 0
+    try:
+        for step in bar:
+            for g in opt.param_groups:
+                g["lr"] = _lr_at(step, config)
+            idx = torch.randint(m, (config.batch_size,), generator=gen)
+            x0 = x_all[idx]                                              # (B, D)
+            sigma = schedule.sample_training_sigmas(config.batch_size, gen)  # (B,)
+            eps = torch.randn(x0.shape, generator=gen)                   # (B, D)
+            loss = dsm_loss(net, x0, sigma, eps, config.sigma_data)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if config.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
+            opt.step()
+            decay = min(config.ema_decay, (1 + step) / (10 + step))
+            with torch.no_grad():
+                torch._foreach_lerp_(ema_params, params, 1.0 - decay)
+            value = loss.item()
+            if not math.isfinite(value):
+                raise FloatingPointError(f"training loss became {value} at step {step}")
+            losses.append(value)
+            smoothed = value if step == 0 else 0.98 * smoothed + 0.02 * value
+            if progress and step % 50 == 0:
+                bar.set_postfix(loss=f"{smoothed:.4f}")
+            if callback is not None:
+                callback(step, value)
+            done = step + 1
+            if config.checkpoint_every and done % config.checkpoint_every == 0 \
+                    and done < config.steps:
+                save(done, complete=False)
+    finally:
+        bar.close()
+    seconds = time.perf_counter() - started
+    path = save(config.steps, complete=True)
 
     model = LearnedFactor(ema, signature, schedule,
                           meta=_checkpoint_meta(signature, config, schedule, {}),
