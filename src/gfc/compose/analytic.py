@@ -1,4 +1,4 @@
-"""Analytic factors with closed-form scores: Gaussian temporal factors, quadratic spatial factors."""
+"""Analytic factors with closed-form scores: Gaussian temporal and quadratic spatial factors."""
 
 from __future__ import annotations
 
@@ -22,7 +22,8 @@ class GaussianFactor:
             raise ValueError("cov is not symmetric")
         evals, evecs = np.linalg.eigh(cov)
         if evals.min() <= 0:
-            raise ValueError(f"cov is not positive definite (smallest eigenvalue {evals.min():.3g})")
+            raise ValueError(
+                f"cov is not positive definite (smallest eigenvalue {evals.min():.3g})")
         if sum(node_dims) != D:
             raise ValueError(f"mean has {D} entries but the nodes have {sum(node_dims)} dims")
         self.mean_np, self.cov_np = mean, cov

@@ -25,7 +25,7 @@ def annealed_weight(weight: float, sigma: float, n_nodes: int) -> float:
 
 
 def spatial_grad(term: SpatialTerm, x: torch.Tensor) -> torch.Tensor:
-    """∇d for a spatial term's slice x (N, D): the energy's own ``grad`` if it has one, else autograd."""
+    """∇d for a spatial term's slice x (N, D): the energy's own ``grad``, else autograd."""
     grad = getattr(term.energy, "grad", None)
     if grad is not None:
         return grad(x)

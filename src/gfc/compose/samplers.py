@@ -60,11 +60,36 @@ def stiffness(field: Field, x: torch.Tensor, sigma: float, v: torch.Tensor, iter
     return lam.clamp_min(1e-12), v
 
 
+def slowest_rate(field: Field, x: torch.Tensor, sigma: float, lam_max: torch.Tensor,
+                 iters: int, generator: torch.Generator | None, rel_h: float = 1e-3
+                 ) -> torch.Tensor:
+    """Per-candidate smallest relaxation rate of the field at x: λ_max minus the largest
+    eigenvalue of (λ_max I + J), found by power iteration (J = the field's Jacobian)."""
+    h = rel_h * max(sigma, 1e-3)
+    f0 = field(x, sigma)
+    v = _randn_like(x, generator)
+    shift = lam_max.unsqueeze(-1)
+    mu = lam_max
+    for _ in range(iters):
+        v = v / v.norm(dim=-1, keepdim=True).clamp_min(1e-30)
+        bv = shift * v + (field(x + h * v, sigma) - f0) / h      # (λ_max I + J) v
+        mu = (bv * v).sum(-1)
+        v = bv
+    return (lam_max - mu).clamp_min(1e-12)
+
+
 def sample_mcmc(field: Field, x: torch.Tensor, sigmas: torch.Tensor, *,
-                generator: torch.Generator | None = None, progress: Callable[[], None] | None = None,
-                corrector_steps: int = 1, final_steps: int = 200, step_scale: float = 0.1,
-                power_iters: int = 2, final_power_iters: int = 10) -> torch.Tensor:
-    """Annealed predictor-corrector sampling; Langevin step η = step_scale / λ_max per candidate."""
+                generator: torch.Generator | None = None,
+                progress: Callable[[], None] | None = None, corrector_steps: int = 1,
+                final_steps: int | None = None, step_scale: float = 0.1,
+                relax_times: float = 4.0, min_final_steps: int = 100,
+                max_final_steps: int = 3000, power_iters: int = 2, final_power_iters: int = 30
+                ) -> torch.Tensor:
+    """Annealed predictor-corrector sampling; Langevin step η = step_scale / λ_max per candidate.
+
+    ``final_steps=None`` sizes the last level from the field itself: ``relax_times`` times the
+    slowest relaxation time 1/(η λ_min), clipped to [min_final_steps, max_final_steps].
+    """
     s = sigmas.tolist()
     v = _randn_like(x, generator)
     for i, sig in enumerate(s):
@@ -72,15 +97,26 @@ def sample_mcmc(field: Field, x: torch.Tensor, sigmas: torch.Tensor, *,
             dvar = s[i - 1] ** 2 - sig**2
             x = x + dvar * field(x, s[i - 1]) + dvar**0.5 * _randn_like(x, generator)
         last = i == len(s) - 1
-        steps = final_steps if last else corrector_steps
-        if steps > 0:
-            lam, v = stiffness(field, x, sig, v, final_power_iters if last else power_iters)
-            eta = (step_scale / lam).unsqueeze(-1)       # (N, 1)
-            for _ in range(steps):                       # corrector: unadjusted Langevin
-                x = x + eta * field(x, sig) + (2 * eta).sqrt() * _randn_like(x, generator)
+        lam, v = stiffness(field, x, sig, v, final_power_iters if last else power_iters)
+        eta = (step_scale / lam).unsqueeze(-1)           # (N, 1)
+        steps = corrector_steps
+        if last:
+            steps = final_steps if final_steps is not None else _auto_steps(
+                field, x, sig, lam, step_scale, relax_times, min_final_steps, max_final_steps,
+                final_power_iters, generator)
+        for _ in range(steps):                           # corrector: unadjusted Langevin
+            x = x + eta * field(x, sig) + (2 * eta).sqrt() * _randn_like(x, generator)
         if progress:
             progress()
     return x
+
+
+def _auto_steps(field: Field, x: torch.Tensor, sigma: float, lam: torch.Tensor,
+                step_scale: float, relax_times: float, lo: int, hi: int, iters: int,
+                generator: torch.Generator | None) -> int:
+    rate = slowest_rate(field, x, sigma, lam, iters, generator)
+    need = relax_times * float((lam / rate).max()) / step_scale
+    return int(min(max(need, lo), hi))
 
 
 def _randn_like(x: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:

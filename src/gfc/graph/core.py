@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -136,7 +135,8 @@ class FactorGraph:
                 raise SpecError("a temporal factor needs exactly one action node",
                                 file=src, entry=entry)
             ia = f.roles.index("action")
-            if any(r != "pre" for r in f.roles[:ia]) or any(r != "effect" for r in f.roles[ia + 1:]):
+            before, after = f.roles[:ia], f.roles[ia + 1:]
+            if any(r != "pre" for r in before) or any(r != "effect" for r in after):
                 raise SpecError("nodes must be ordered (pre..., action, effect...)",
                                 file=src, entry=entry)
             for n, r in zip(f.nodes, f.roles, strict=True):

@@ -130,7 +130,8 @@ def build_graph(spec: GraphSpec, doc: LocatedYAML, base: Path) -> FactorGraph:
             try:
                 model = GaussianFactor(np.asarray(ts.model.mean), _square(ts.model.cov), dims)
             except ValueError as exc:
-                raise doc.error(str(exc), (*path, "model"), entry=entry) from None
+                key = "cov" if str(exc).startswith("cov") else "mean"
+                raise doc.error(str(exc), (*path, "model", key), entry=entry) from None
         else:
             model = _load_learned(ts.model.checkpoint, base, cache, doc, (*path, "model"), entry)
             if tuple(model.node_dims) != tuple(dims):

@@ -1,0 +1,150 @@
+"""The GFC sampler against the closed-form law of Algorithm 1's composed field (DESIGN.md §5)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from gfc.compose import sample_plan
+from gfc.compose.closed_form import gaussian_target, linear_field
+from gfc.compose.demo import law_errors
+from gfc.compose.examples import gaussian_chain, parallel_chains
+from gfc.compose.field import ComposedField
+from gfc.diffusion.schedule import DEFAULT_SCHEDULE
+from gfc.errors import SamplingError
+from gfc.graph import load_graph
+
+STRUCTURES: dict[str, Any] = {
+    "chain2": lambda: gaussian_chain(11, length=2),                 # one shared node + spatial
+    "chain5": lambda: gaussian_chain(12, length=5, state_dim=3),    # a longer chain
+    "parallel": lambda: parallel_chains(13, length=2),             # two arms joined spatially
+}
+
+
+def stacked(samples: dict[str, np.ndarray], names: list[str]) -> np.ndarray:
+    return np.concatenate([samples[n] for n in names], axis=1)
+
+
+@pytest.mark.parametrize("structure", sorted(STRUCTURES))
+def test_field_is_the_closed_form_linear_field(structure: str) -> None:
+    """The sampler's composed field equals −A y + b computed independently from the factors."""
+    graph = load_graph(STRUCTURES[structure]())
+    names, A, b = linear_field(graph, DEFAULT_SCHEDULE.sigma_min)
+    layout = graph.compile(dtype=torch.float64)
+    field = ComposedField(layout)
+    y = torch.randn(7, layout.free_dim, generator=torch.Generator().manual_seed(0),
+                    dtype=torch.float64)
+    got = field(y, DEFAULT_SCHEDULE.sigma_min).numpy()
+    np.testing.assert_allclose(got, -y.numpy() @ A.T + b, rtol=1e-9, atol=1e-9)
+    # compensation makes the field non-conservative: A is not symmetric
+    assert np.abs(A - A.T).max() > 1e-3
+    _, Au, _ = linear_field(graph, DEFAULT_SCHEDULE.sigma_min, compensate=False)
+    np.testing.assert_allclose(Au, Au.T, atol=1e-9)
+
+
+@pytest.mark.parametrize("structure", sorted(STRUCTURES))
+def test_mcmc_samples_the_compensated_law(structure: str) -> None:
+    graph = load_graph(STRUCTURES[structure]())
+    assert graph.compensated_nodes(), "the problem must have a shared node"
+    assert graph.spatial and any(n.is_observed for n in graph.nodes.values())
+    names, mean, cov = gaussian_target(graph)
+    _, mean_u, cov_u = gaussian_target(graph, compensate=False)
+    res = sample_plan(graph, 4000, sampler="mcmc", seed=0)
+    S = stacked(res.samples, names)
+    mean_err, cov_err = law_errors(S, mean, cov)
+    _, cov_err_u = law_errors(S, mean_u, cov_u)
+    print(f"{structure}: mean err {mean_err:.3f} std, cov err {cov_err:.3f}, "
+          f"vs uncompensated {cov_err_u:.3f}")
+    assert mean_err < 0.1
+    assert cov_err < 0.12
+    assert cov_err_u > 2 * cov_err
+
+
+@pytest.mark.parametrize("structure", sorted(STRUCTURES))
+def test_ode_is_finite_and_near_the_mean(structure: str) -> None:
+    graph = load_graph(STRUCTURES[structure]())
+    names, mean, cov = gaussian_target(graph)
+    S = stacked(sample_plan(graph, 4000, sampler="ode", seed=0).samples, names)
+    assert np.isfinite(S).all()
+    mean_err, _ = law_errors(S, mean, cov)
+    assert mean_err < 1.0
+
+
+def test_sde_is_finite() -> None:
+    graph = load_graph(STRUCTURES["parallel"]())
+    S = stacked(sample_plan(graph, 500, sampler="sde", seed=0).samples, graph.free_nodes())
+    assert np.isfinite(S).all() and S.std(0).min() > 0
+
+
+@pytest.mark.parametrize("sampler", ["ode", "sde", "mcmc"])
+def test_same_seed_same_samples(sampler: str) -> None:
+    graph = load_graph(STRUCTURES["chain2"]())
+    opts = {"final_steps": 50} if sampler == "mcmc" else {}
+    a, b, c = (sample_plan(graph, 64, sampler=sampler, seed=seed, **opts).samples
+               for seed in (3, 3, 4))
+    for n in a:
+        np.testing.assert_array_equal(a[n], b[n])
+    assert any(not np.array_equal(a[n], c[n]) for n in a)
+
+
+def test_observed_nodes_are_not_sampled_and_shared_by_three_are_averaged() -> None:
+    g = gaussian_chain(5, length=2)
+    # a third factor reading s1 (as a pre-condition) next to step0 (effect) and step1 (pre)
+    g["nodes"]["b0"] = {"dim": 1}
+    g["nodes"]["t1"] = {"dim": 2}
+    g["temporal"].append({"name": "side", "nodes": ["s1", "b0", "t1"],
+                          "model": {"kind": "gaussian", "mean": [0.0] * 5,
+                                    "cov": np.eye(5).tolist()}})
+    graph = load_graph(g)
+    layout = graph.compile()
+    assert "s0" not in layout.split(torch.zeros(1, layout.free_dim))
+    assert graph.temporal_degree()["s1"] == 3
+    assert torch.allclose(layout.comp_weight[layout.slices["s1"]], torch.tensor(1 / 3))
+    assert torch.allclose(layout.comp_weight[layout.slices["s2"]], torch.tensor(1.0))
+
+
+class CountingGaussian:
+    """Wraps a model and records the batch size of every call."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner, self.calls = inner, []
+        self.node_dims, self.roles = inner.node_dims, inner.roles
+
+    @property
+    def dim(self) -> int:
+        return self.inner.dim
+
+    def score(self, x: torch.Tensor, sigma: float) -> torch.Tensor:
+        self.calls.append(x.shape[0])
+        return self.inner.score(x, sigma)
+
+
+def test_one_batched_call_per_model_per_step() -> None:
+    g = gaussian_chain(7, length=3)
+    shared = g["temporal"][0]["model"]
+    for t in g["temporal"]:
+        t["model"] = shared          # one model, three instances
+    graph = load_graph(g)
+    model = CountingGaussian(graph.temporal[0].model)
+    for i, f in enumerate(graph.temporal):
+        graph.temporal[i] = type(f)(f.name, f.nodes, model, f.roles)
+    res = sample_plan(graph, 10, sampler="ode", steps=20, seed=0)
+    assert res.evaluations == 20
+    assert model.calls == [3 * 10] * 20   # all instances and candidates in one call per step
+
+
+class NaNModel(CountingGaussian):
+    def score(self, x: torch.Tensor, sigma: float) -> torch.Tensor:
+        out = self.inner.score(x, sigma)
+        return out * float("nan") if sigma < 1.0 else out
+
+
+def test_nan_in_sampling_is_a_clear_error() -> None:
+    graph = load_graph(gaussian_chain(8, length=2))
+    f = graph.temporal[1]
+    graph.temporal[1] = type(f)(f.name, f.nodes, NaNModel(f.model), f.roles)
+    with pytest.raises(SamplingError, match=r"NaN/inf values in node\(s\) .*s1 \(10 of 10"):
+        sample_plan(graph, 10, sampler="sde", seed=0)
