@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -38,7 +39,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def set_threads() -> None:
+    """One intra-op thread by default: GFC's tensors are small, and several threads per process
+    on a shared 2-core machine spin against each other (measured: 0.7 s vs 60 s for the same
+    sampling job). ``GFC_THREADS`` overrides."""
+    import torch
+
+    torch.set_num_threads(max(1, int(os.environ.get("GFC_THREADS", "1"))))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    set_threads()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
