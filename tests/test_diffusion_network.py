@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import pytest
 import torch
 
@@ -118,13 +116,13 @@ def test_eval_mode_is_deterministic_training_mode_uses_dropout() -> None:
     assert not torch.equal(a, b)
 
 
-def test_large_sigma_limit_is_analytic() -> None:
-    """At σ ≫ σ_data, ε̂ ≈ x/σ whatever F is (the preconditioning carries the scale)."""
-    net = _randomised(build_network(SIG.nodes))
-    x = torch.randn(64, SIG.dim) * 100.0
-    with torch.no_grad():
-        eps = net(x, torch.tensor([100.0]))
-    assert torch.allclose(eps, x / 100.0, atol=0.05 * math.sqrt(SIG.dim))
+def test_score_stays_bounded_as_sigma_vanishes() -> None:
+    """score = −x/(σ² + σ_data²) + F/√(σ² + σ_data²): no 1/σ factor in front of the network, so
+    the smallest σ need not be fitted to the nearly pure noise of their targets (network.py)."""
+    f = LearnedFactor(_randomised(build_network(SIG.nodes)), SIG, DEFAULT_SCHEDULE)
+    x = torch.randn(16, SIG.dim)
+    norms = [float(f.score(x, s).norm()) for s in (1e-2, 1e-4, 1e-6)]
+    assert max(norms) < 3 * min(norms)
 
 
 def test_folded_node_io_is_the_same_function() -> None:

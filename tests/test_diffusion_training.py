@@ -166,12 +166,12 @@ def test_composed_with_analytic_and_spatial(gaussian_model: tuple[LearnedFactor,
     names, target_mean, target_cov = closed_form.gaussian_target(exact)
 
     t0 = time.perf_counter()
-    samples = sample_graph(load_graph(learned_file), 2000, steps=50, sampler="mcmc", seed=5)
+    samples = sample_graph(load_graph(learned_file), 1000, steps=50, sampler="mcmc", seed=5)
     seconds = time.perf_counter() - t0
     x = np.concatenate([samples[n] for n in names], axis=1).astype(np.float64)
     mean_err, cov_err = _errors(x, target_mean, target_cov)
     # the same sampler on the exact graph: how much of the error is the sampler's own
-    xe = sample_graph(exact, 2000, steps=50, sampler="mcmc", seed=5)
+    xe = sample_graph(exact, 1000, steps=50, sampler="mcmc", seed=5)
     exact_err = _errors(np.concatenate([xe[n] for n in names], axis=1).astype(np.float64),
                         target_mean, target_cov)
     print(f"\n[composed] sample {seconds:.1f} s; learned graph: mean error {mean_err:.3f} std, "

@@ -9,7 +9,7 @@ from typing import Any
 import torch
 
 from gfc.diffusion.checkpoint import read_checkpoint
-from gfc.diffusion.network import Conditioning, ScoreNet, build_network
+from gfc.diffusion.network import PRECONDITIONING, Conditioning, ScoreNet, build_network
 from gfc.diffusion.schedule import NoiseSchedule
 from gfc.diffusion.signature import FactorSignature
 from gfc.errors import CheckpointError, SpecError
@@ -114,7 +114,7 @@ def factor_from_checkpoint(tensors: dict[str, torch.Tensor], meta: dict[str, Any
         raise CheckpointError(f"{meta_path}: unsupported normalization {norm!r} "
                               "(this gfc reads {'kind': 'identity'})")
     pre = meta["preconditioning"]
-    if not isinstance(pre, dict) or pre.get("kind") != "edm-eps":
+    if not isinstance(pre, dict) or pre.get("kind") != PRECONDITIONING:
         raise CheckpointError(f"{meta_path}: unsupported preconditioning {pre!r}")
     net_meta = meta["network"]
     try:

@@ -1,9 +1,11 @@
 """Denoising score matching for one skill model (Algorithm 2).
 
     x_0 ~ D,  σ ~ schedule (log-uniform on [σ_min, σ_max]),  ε ~ N(0, I),  x_σ = x_0 + σ ε
-    loss = E[ λ(σ) ‖ε − ε̂(x_σ, σ)‖² ] / dim,   λ(σ) = (σ² + σ_data²) / σ_data²
+    loss = E[ λ(σ) ‖ε − ε̂(x_σ, σ)‖² ] / dim
 
-λ makes the network's own regression target unit-variance at every σ (see network.py). AdamW
+λ(σ) = 1 by default ("uniform": the plain ε loss, i.e. σ²-weighted score matching); "edm" is
+(σ² + σ_data²)/σ_data², which weights the small σ up — measured worse for the scores at σ_min
+with this network's output scaling (see network.py). AdamW
 with a linear warm-up and a cosine decay, gradient-norm clipping, an EMA of the weights (the EMA
 is what checkpoints hold and what samples), all randomness from one seed.
 
@@ -27,7 +29,7 @@ from tqdm import tqdm
 
 from gfc.diffusion.checkpoint import checkpoint_paths, write_checkpoint
 from gfc.diffusion.factor import LearnedFactor
-from gfc.diffusion.network import NETWORK_CONFIGS, ScoreNet, build_network
+from gfc.diffusion.network import NETWORK_CONFIGS, PRECONDITIONING, ScoreNet, build_network
 from gfc.diffusion.schedule import DEFAULT_SCHEDULE, NoiseSchedule
 from gfc.diffusion.signature import FactorSignature
 from gfc.version import __version__
@@ -49,6 +51,7 @@ class TrainConfig:
     network: str = "GFC-S"
     sigma_data: float = 0.5            # fixed preconditioning constant, not a data statistic
     checkpoint_every: int = 1000       # also writes the final checkpoint; 0 = final only
+    loss_weight: str = "uniform"       # λ(σ): "uniform" (1) or "edm"
     seed: int = 0
     threads: int | None = 1            # intra-op threads while training (None: torch's setting);
     # on 2 cores one thread is nearly as fast as two and immune to oversubscription
@@ -60,6 +63,9 @@ class TrainConfig:
             raise ValueError(f"unknown network {self.network!r}; known: {sorted(NETWORK_CONFIGS)}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError("ema_decay must be in [0, 1)")
+        if self.loss_weight not in LOSS_WEIGHTS:
+            raise ValueError(f"unknown loss_weight {self.loss_weight!r}; known: "
+                             f"{sorted(LOSS_WEIGHTS)}")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -82,18 +88,19 @@ class TrainResult:
     _batch: int = field(default=0, repr=False)
 
 
-def loss_weight(sigma: torch.Tensor, sigma_data: float) -> torch.Tensor:
-    """λ(σ) = (σ² + σ_data²) / σ_data²."""
-    return (sigma * sigma + sigma_data**2) / sigma_data**2
+LOSS_WEIGHTS: dict[str, Callable[[torch.Tensor, float], torch.Tensor]] = {
+    "uniform": lambda sigma, sigma_data: torch.ones_like(sigma),
+    "edm": lambda sigma, sigma_data: (sigma * sigma + sigma_data**2) / sigma_data**2,
+}
 
 
 def dsm_loss(net: ScoreNet, x0: torch.Tensor, sigma: torch.Tensor, eps: torch.Tensor,
-             sigma_data: float) -> torch.Tensor:
+             sigma_data: float, weight: str = "uniform") -> torch.Tensor:
     """Weighted denoising score-matching loss of a batch: x0, eps (B, D), sigma (B,)."""
     x_t = x0 + sigma[:, None] * eps                                      # (B, D)
     eps_hat = net(x_t, sigma)                                            # (B, D)
     per_sample = (eps_hat - eps).square().mean(dim=1)                    # (B,)
-    return (loss_weight(sigma, sigma_data) * per_sample).mean()
+    return (LOSS_WEIGHTS[weight](sigma, sigma_data) * per_sample).mean()
 
 
 def _lr_at(step: int, config: TrainConfig) -> float:
@@ -106,13 +113,16 @@ def _lr_at(step: int, config: TrainConfig) -> float:
 
 
 def _checkpoint_meta(signature: FactorSignature, config: TrainConfig, schedule: NoiseSchedule,
-                     training: dict[str, Any]) -> dict[str, Any]:
+                     net: ScoreNet, training: dict[str, Any]) -> dict[str, Any]:
     return {
         "gfc_version": __version__,
         "signature": signature.to_dict(),
-        "network": {"config": config.network, "kwargs": dict(NETWORK_CONFIGS[config.network])},
-        "preconditioning": {"kind": "edm-eps", "sigma_data": config.sigma_data,
-                            "c_noise": "log(sigma)/4", "prediction": "eps",
+        "network": {"config": config.network, "kwargs": dict(net.settings)},
+        "preconditioning": {"kind": PRECONDITIONING, "sigma_data": config.sigma_data,
+                            "c_in": "1/sqrt(sigma^2+sigma_data^2)",
+                            "c_skip": "sigma/(sigma^2+sigma_data^2)",
+                            "c_out": "sigma/sqrt(sigma^2+sigma_data^2)",
+                            "c_noise": "log(sigma)/4", "prediction": "eps = c_skip*x - c_out*F",
                             "score": "-eps/sigma"},
         "normalization": {"kind": "identity"},
         "schedule": schedule.to_dict(),
@@ -185,7 +195,7 @@ def _train(x_all: torch.Tensor, signature: FactorSignature, config: TrainConfig,
         training = {"steps_done": step, "complete": complete,
                     "seconds": round(time.perf_counter() - started, 3),
                     "final_loss": _tail_mean(losses), "data": info}
-        meta = _checkpoint_meta(signature, config, schedule, training)
+        meta = _checkpoint_meta(signature, config, schedule, ema, training)
         return write_checkpoint(out, ema.state_dict(), meta)[1]
 
     bar = tqdm(range(config.steps), desc=f"train {signature.name}", disable=not progress,
@@ -200,7 +210,7 @@ def _train(x_all: torch.Tensor, signature: FactorSignature, config: TrainConfig,
             x0 = x_all[idx]                                              # (B, D)
             sigma = schedule.sample_training_sigmas(config.batch_size, gen)  # (B,)
             eps = torch.randn(x0.shape, generator=gen)                   # (B, D)
-            loss = dsm_loss(net, x0, sigma, eps, config.sigma_data)
+            loss = dsm_loss(net, x0, sigma, eps, config.sigma_data, config.loss_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if config.grad_clip > 0:
@@ -228,7 +238,7 @@ def _train(x_all: torch.Tensor, signature: FactorSignature, config: TrainConfig,
     path = save(config.steps, complete=True)
 
     model = LearnedFactor(ema, signature, schedule,
-                          meta=_checkpoint_meta(signature, config, schedule, {}),
+                          meta=_checkpoint_meta(signature, config, schedule, ema, {}),
                           path=checkpoint_paths(out)[1].with_suffix("") if out else None)
     return TrainResult(model=model, seconds=seconds, final_loss=_tail_mean(losses),
                        losses=losses, checkpoint=path, _batch=config.batch_size)
