@@ -46,7 +46,7 @@ def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler
     bar = tqdm(total=steps + (1 if sampler == "mcmc" else 0), desc=f"sample ({sampler})",
                disable=not progress, leave=False)
     t0 = time.perf_counter()
-    with torch.inference_mode():
+    with torch.no_grad():  # not inference_mode: spatial factors take autograd gradients
         x = SAMPLERS[sampler](field, x, sigmas, generator=gen, progress=bar.update,
                               **sampler_options)
     seconds = time.perf_counter() - t0

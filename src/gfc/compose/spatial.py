@@ -1,0 +1,164 @@
+"""Spatial factors over pose nodes (S3): energies d(x) whose score is −w ∇d.
+
+Every pose node is a 9-vector [p / POS_SCALE, r1, r2] (gfc.geometry.pose_to_vec9): positions in
+the fixed normalised unit, rotations as the first two columns of R. Energies are smooth and
+squared, so the sampler's annealing w / (1 + n w σ²) keeps explicit steps stable.
+
+The FixedTransform family of S3 appears here in the form the tasks need: the distance between
+a transform and the *closest* member of a family — "a point of B at an offset from a point of A,
+with a direction of B along a given world direction, any rotation about it" — is the Cartesian
+distance of the points plus the rotation distance of the directions. Rotation distances are
+Frobenius distances between rotation matrices (‖R₁ − R₂‖²_F = 8 (1 − ⟨q₁, q₂⟩²) for unit
+quaternions q₁, q₂, the quaternion distance, without its sign ambiguity).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+from gfc.geometry import POS_SCALE
+
+
+def vec9_to_pR(v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(N, 9) -> positions (N, 3) in metres and rotations (N, 3, 3), by Gram–Schmidt."""
+    p = v[:, :3] * POS_SCALE
+    a, b = v[:, 3:6], v[:, 6:9]
+    b1 = a / a.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+    b2 = b - (b1 * b).sum(-1, keepdim=True) * b1
+    b2 = b2 / b2.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+    b3 = torch.cross(b1, b2, dim=-1)
+    return p, torch.stack([b1, b2, b3], dim=-1)
+
+
+def _t(x: Sequence[float] | torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    return torch.as_tensor(x, dtype=like.dtype)
+
+
+class _PoseEnergy:
+    """Base: ``n`` pose nodes of 9 dims each; ``energy`` receives (N, 9n)."""
+
+    n_nodes = 1
+
+    def __init__(self) -> None:
+        self.node_dims = (9,) * self.n_nodes
+
+    def poses(self, x: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        return [vec9_to_pR(x[:, 9 * i: 9 * i + 9]) for i in range(self.n_nodes)]
+
+    def energy(self, x: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+def _unit_sq(p: torch.Tensor) -> torch.Tensor:
+    """Squared norm of a metric displacement, in the normalised position unit."""
+    return ((p / POS_SCALE) ** 2).sum(-1)
+
+
+class PointOffset(_PoseEnergy):
+    """Point ``point_b`` of B at ``offset`` (world frame) from point ``point_a`` of A, and
+    optionally B's direction ``dir_b`` along world ``target_dir`` (any rotation about it).
+
+    Strike's Aligned family (the hammer face above the nail's top, pointing down) and Pour's
+    admissible family (the source opening above the target's) are of this form.
+    """
+
+    n_nodes = 2
+
+    def __init__(self, point_a: Sequence[float], point_b: Sequence[float],
+                 offset: Sequence[float], *, dir_b: Sequence[float] | None = None,
+                 target_dir: Sequence[float] | None = None, rot_weight: float = 1.0,
+                 slack: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+        super().__init__()
+        self.point_a, self.point_b, self.offset = point_a, point_b, offset
+        self.dir_b, self.target_dir, self.rot_weight = dir_b, target_dir, rot_weight
+        self.slack = slack   # per-axis dead zone (m): members of the family within it cost 0
+
+    def energy(self, x: torch.Tensor) -> torch.Tensor:
+        (pa, Ra), (pb, Rb) = self.poses(x)
+        fa = pa + Ra @ _t(self.point_a, x)
+        fb = pb + Rb @ _t(self.point_b, x)
+        delta = fb - fa - _t(self.offset, x)
+        slack = _t(self.slack, x)
+        delta = torch.sign(delta) * (delta.abs() - slack).clamp_min(0.0)
+        e = _unit_sq(delta)
+        if self.dir_b is not None and self.target_dir is not None:
+            d = Rb @ _t(self.dir_b, x)
+            e = e + self.rot_weight * ((d - _t(self.target_dir, x)) ** 2).sum(-1)
+        return e
+
+
+class SameRelativePose(_PoseEnergy):
+    """T(A₁, B₁) = T(A₂, B₂): e.g. the transform between two grippers holding one rigid pot is
+    the same before and after it is moved. Nodes: (A₁, B₁, A₂, B₂)."""
+
+    n_nodes = 4
+
+    def __init__(self, rot_weight: float = 1.0) -> None:
+        super().__init__()
+        self.rot_weight = rot_weight
+
+    @staticmethod
+    def _rel(pa: torch.Tensor, Ra: torch.Tensor, pb: torch.Tensor, Rb: torch.Tensor
+             ) -> tuple[torch.Tensor, torch.Tensor]:
+        RaT = Ra.transpose(-1, -2)
+        return (RaT @ (pb - pa).unsqueeze(-1)).squeeze(-1), RaT @ Rb
+
+    def energy(self, x: torch.Tensor) -> torch.Tensor:
+        (pa1, Ra1), (pb1, Rb1), (pa2, Ra2), (pb2, Rb2) = self.poses(x)
+        p1, R1 = self._rel(pa1, Ra1, pb1, Rb1)
+        p2, R2 = self._rel(pa2, Ra2, pb2, Rb2)
+        return _unit_sq(p1 - p2) + self.rot_weight * ((R1 - R2) ** 2).sum((-1, -2)) / 8.0
+
+
+class InRegion(_PoseEnergy):
+    """The object's position inside an axis-aligned box [lo, hi] (world frame, metres):
+    squared distance to the region, zero inside."""
+
+    def __init__(self, lo: Sequence[float], hi: Sequence[float]) -> None:
+        super().__init__()
+        self.lo, self.hi = lo, hi
+
+    def energy(self, x: torch.Tensor) -> torch.Tensor:
+        ((p, _),) = self.poses(x)
+        lo, hi = _t(self.lo, x), _t(self.hi, x)
+        out = (lo - p).clamp_min(0.0) + (p - hi).clamp_min(0.0)
+        return _unit_sq(out)
+
+
+class MinDistance(_PoseEnergy):
+    """Two positions at least ``distance`` apart in the xy-plane (or in 3-D): grippers apart on
+    a handle at a hand-over, a placement clear of another object."""
+
+    n_nodes = 2
+
+    def __init__(self, distance: float, *, planar: bool = True,
+                 point_a: Sequence[float] = (0, 0, 0), point_b: Sequence[float] = (0, 0, 0)
+                 ) -> None:
+        super().__init__()
+        self.distance, self.planar = distance, planar
+        self.point_a, self.point_b = point_a, point_b
+
+    def energy(self, x: torch.Tensor) -> torch.Tensor:
+        (pa, Ra), (pb, Rb) = self.poses(x)
+        d = (pb + Rb @ _t(self.point_b, x)) - (pa + Ra @ _t(self.point_a, x))
+        if self.planar:
+            d = d[:, :2]
+        dist = d.norm(dim=-1).clamp_min(1e-9)
+        return ((self.distance - dist).clamp_min(0.0) / POS_SCALE) ** 2
+
+
+class YawUpright(_PoseEnergy):
+    """The object upright with its yaw at ``yaw`` (radians): the distance of R to Rz(yaw)."""
+
+    def __init__(self, yaw: float) -> None:
+        super().__init__()
+        self.yaw = float(yaw)
+
+    def energy(self, x: torch.Tensor) -> torch.Tensor:
+        ((_, R),) = self.poses(x)
+        c, s = torch.cos(torch.tensor(self.yaw)), torch.sin(torch.tensor(self.yaw))
+        target = torch.stack([torch.stack([c, -s, c * 0]), torch.stack([s, c, c * 0]),
+                              torch.stack([c * 0, c * 0, c * 0 + 1])]).to(x.dtype)
+        return ((R - target) ** 2).sum((-1, -2)) / 8.0

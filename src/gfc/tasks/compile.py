@@ -1,0 +1,410 @@
+"""Compile a task spec and an initial scene into a spatial-temporal factor graph (DESIGN.md §2).
+
+No per-task code: the skeleton's skill calls become temporal factors (each skill's node roles
+come from its one declaration, ``SkillSpec.pre`` / ``effect``), the skills add their own spatial
+factors (grippers apart at a hand-over, a placement inside its box, a rigid two-arm carry, the
+pre-conditions of Strike and Pour), and the spec's constraints and goal add the rest.
+
+Nodes live in the world frame W (poses as 9-vectors, gfc.geometry.pose_to_vec9). Each skill
+model sees its nodes in the acting arm's base frame B: the factor's FrameMap is the
+orthogonal-linear map W → B on every pose node, so its score maps back exactly (DESIGN.md §3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any, Protocol
+
+import numpy as np
+
+from gfc import geometry as gm
+from gfc.compose.analytic import QuadraticEnergy
+from gfc.compose.spatial import InRegion, MinDistance, PointOffset, SameRelativePose, YawUpright
+from gfc.errors import SpecError
+from gfc.graph.core import FactorGraph, FrameMap, Node, SpatialFactor, TemporalFactor
+from gfc.sim.objects import KINDS
+from gfc.sim.scene import SceneSpec
+from gfc.tasks.spec import (
+    ApartSpec,
+    ConstraintSpec,
+    InBoxSpec,
+    NodeRef,
+    PouredSpec,
+    SkillCall,
+    StruckSpec,
+    TaskSpec,
+    YawSpec,
+    parse_ref,
+)
+
+POSE_DIM = 9
+#: skill -> frame of its action node ("world": a pose stored in W and mapped into B;
+#: "own": expressed in its own frame (object / target / base), never mapped)
+ACTION_FRAME = {"pick": "own", "regrasp": "own", "place": "own", "move": "world",
+                "push": "own", "pull": "own"}
+HANDOVER_APART = 0.10     # m between the two grippers on a handed-over object
+EQUAL_WEIGHT = 2000.0     # weight of the equality between two arms' copies of a carried object
+
+
+class ModelLibrary(Protocol):
+    def model(self, skill: str, obj: str, target: str | None = None) -> Any: ...
+
+
+def skill_spec(skill: str) -> Any:
+    """The SkillSpec declaration of a skill (its node roles and parameter space)."""
+    from gfc.skills.move import Move
+    from gfc.skills.pick import Pick
+    from gfc.skills.place import Place
+    from gfc.skills.pour import Pour
+    from gfc.skills.push_pull import Pull, Push
+    from gfc.skills.regrasp import ReGrasp
+    from gfc.skills.strike import Strike
+
+    classes = {"pick": Pick, "place": Place, "move": Move, "regrasp": ReGrasp, "push": Push,
+               "pull": Pull, "strike": Strike, "pour": Pour}
+    return classes[skill].spec
+
+
+@lru_cache(maxsize=1)
+def home_X_BE() -> np.ndarray:
+    """The gripper's pose in its arm's base at the home configuration (forward kinematics of the
+    known robot, computed once; no world is involved)."""
+    import pybullet as pb
+    import pybullet_data
+
+    from gfc.sim.arm import EE_LINK, HOME_Q, KinematicArm
+
+    client = pb.connect(pb.DIRECT)
+    try:
+        pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
+        body = pb.loadURDF("franka_panda/panda.urdf", useFixedBase=True, physicsClientId=client)
+        arm = KinematicArm(client, body, np.eye(4))
+        assert EE_LINK == 11
+        return arm.fk(HOME_Q)
+    finally:
+        pb.disconnect(client)
+
+
+@dataclass
+class StepBinding:
+    """How one skill call of the plan maps onto graph nodes, for execution."""
+
+    call: SkillCall
+    factor: str | None                 # temporal factor name (None for Strike / Pour)
+    action: str | None                 # action node
+    nodes: dict[str, str]              # role -> node read or written ("pre_obj", "effect_ee", …)
+
+
+@dataclass
+class CompiledTask:
+    task: TaskSpec
+    scene: SceneSpec
+    graph: FactorGraph
+    bindings: list[list[StepBinding]]
+    versions: list[dict[str, str]]     # after step k (0 = initial): "obj" / "ee(arm)" -> node
+    holders: list[dict[str, str | None]] = field(default_factory=list)
+
+    def node_at(self, ref: NodeRef) -> str:
+        k = len(self.versions) - 1 if ref.step == "end" else int(ref.step)
+        key = f"ee({ref.arm})" if ref.arm else str(ref.obj)
+        return self.versions[k][key]
+
+
+class _Builder:
+    def __init__(self, task: TaskSpec, scene: SceneSpec, library: ModelLibrary) -> None:
+        self.task, self.scene, self.library = task, scene, library
+        self.doc = task.doc
+        self.file = self.doc.file if self.doc else None
+        self.graph = FactorGraph(nodes={}, source=self.file)
+        self.kinds = {o.name: o.kind for o in scene.objects}
+        self.kinds["table"] = "table"      # a place target whose support frame is W
+        self.cur: dict[str, str] = {}
+        self.count: dict[str, int] = {}
+        self.holding: dict[str, str | None] = {a: None for a in scene.arm_bases}
+        X_BE0 = home_X_BE()
+        self._observe("table", np.eye(4))
+        for o in scene.objects:
+            self._observe(o.name, o.X_WO)
+        for arm, X_WB in scene.arm_bases.items():
+            self._observe(f"ee({arm})", X_WB @ X_BE0)
+        self.versions = [dict(self.cur)]
+        self.bindings: list[list[StepBinding]] = []
+
+    # ------------------------------------------------------------------ nodes
+    def _observe(self, key: str, X_W: np.ndarray) -> None:
+        name = f"{key}^0"
+        self.graph.nodes[name] = Node(name, POSE_DIM, gm.pose_to_vec9(X_W))
+        self.cur[key] = name
+        self.count[key] = 0
+
+    def _new_version(self, key: str, *, suffix: str = "") -> str:
+        self.count[key] += 1
+        name = f"{key}^{self.count[key]}{suffix}"
+        self.graph.nodes[name] = Node(name, POSE_DIM)
+        return name
+
+    def error(self, call: SkillCall, problem: str) -> SpecError:
+        return SpecError(f"{call}: {problem}", file=self.file, entry=f"skeleton step {call.step}",
+                         line=call.line)
+
+    # ------------------------------------------------------------------ frames
+    def frame(self, arm: str, kinds: list[str]) -> FrameMap:
+        """W → B for every world pose node of a factor; identity on the others."""
+        X_BW = gm.inverse(self.scene.arm_bases[arm])
+        R, p = X_BW[:3, :3], X_BW[:3, 3] / gm.POS_SCALE
+        blocks, shifts = [], []
+        for kind in kinds:
+            if kind == "world_pose":
+                blocks.append(np.kron(np.eye(3), R))
+                shifts.append(np.concatenate([p, np.zeros(6)]))
+            else:
+                d = POSE_DIM if kind == "own_pose" else int(kind.split(":")[1])
+                blocks.append(np.eye(d))
+                shifts.append(np.zeros(d))
+        D = sum(b.shape[0] for b in blocks)
+        Q = np.zeros((D, D))
+        off = 0
+        for b in blocks:
+            n = b.shape[0]
+            Q[off:off + n, off:off + n] = b
+            off += n
+        return FrameMap(Q, np.concatenate(shifts))
+
+    # ------------------------------------------------------------------ skills
+    def role_key(self, call: SkillCall, role: str) -> str:
+        if role == "ee":
+            return f"ee({call.arm})"
+        if role == "other_ee":
+            return f"ee({'right' if call.arm == 'left' else 'left'})"
+        if role not in call.args:
+            raise self.error(call, f"the skill needs a {role!r} argument")
+        return call.args[role]
+
+    def check_call(self, call: SkillCall) -> None:
+        for role, obj in call.args.items():
+            if obj not in self.kinds:
+                raise self.error(call, f"unknown object {obj!r} (the scene "
+                                 f"{self.scene.task!r} has {', '.join(self.kinds)})")
+        held = self.holding.get(call.arm)
+        obj = call.args.get("obj")
+        if call.skill == "pick" and held is not None:
+            raise self.error(call, f"the {call.arm} arm already holds {held!r}; an arm holds "
+                             "one object at a time")
+        if call.skill in ("move", "place") and held != obj:
+            raise self.error(call, f"the {call.arm} arm holds {held!r}, not {obj!r}")
+        if call.skill == "regrasp":
+            other = "right" if call.arm == "left" else "left"
+            if self.holding.get(other) != obj:
+                raise self.error(call, f"a regrasp takes {obj!r} from the other arm, but the "
+                                 f"{other} arm holds {self.holding.get(other)!r}")
+            if held is not None:
+                raise self.error(call, f"the {call.arm} arm already holds {held!r}")
+        if call.skill in ("strike", "push", "pull") and held != call.args["tool"]:
+            raise self.error(call, f"the {call.arm} arm must hold {call.args['tool']!r}")
+        if call.skill == "pour" and held != obj:
+            raise self.error(call, f"the {call.arm} arm must hold {obj!r} to pour it")
+
+    def add_step(self, calls: list[SkillCall]) -> None:
+        for c in calls:
+            self.check_call(c)
+        before = dict(self.cur)
+        produced: dict[str, str] = {}       # key -> first node produced in this step
+        step_bindings = []
+        for c in calls:
+            spec = skill_spec(c.skill)
+            if not spec.learned:
+                step_bindings.append(StepBinding(c, None, None, {}))
+                continue
+            obj = c.args.get("obj")
+            target = c.args.get("target")
+            model = self.library.model(c.skill, obj if c.skill not in ("push", "pull")
+                                       else c.args["obj"], target)
+            nodes, kinds, roles, bind = [], [], [], {}
+            for role in spec.pre:
+                n = before[self.role_key(c, role)]
+                nodes.append(n), kinds.append("world_pose"), roles.append("pre")
+                bind[f"pre_{role}"] = n
+            action = f"a{c.step}.{c.skill}({c.arm})"
+            adim = spec.params.dim
+            self.graph.nodes[action] = Node(action, adim)
+            nodes.append(action), roles.append("action")
+            af = ACTION_FRAME[c.skill]
+            kinds.append("world_pose" if af == "world" else
+                         "own_pose" if spec.params.kind == "pose" else f"vec:{adim}")
+            for role in spec.effect:
+                key = self.role_key(c, role)
+                if key in produced:        # two arms carrying one object: own copy + equality
+                    n = self._new_version(key, suffix=f"|{c.arm}")
+                    self.graph.spatial.append(SpatialFactor(
+                        f"same {key} ({c.arm}) @{c.step}", (produced[key], n),
+                        QuadraticEnergy(np.zeros(POSE_DIM), POSE_DIM), EQUAL_WEIGHT))
+                else:
+                    n = self._new_version(key)
+                    produced[key] = n
+                    self.cur[key] = n
+                nodes.append(n), kinds.append("world_pose"), roles.append("effect")
+                bind[f"effect_{role}"] = n
+            if tuple(model.node_dims) != tuple(self.graph.nodes[n].dim for n in nodes):
+                raise self.error(c, f"the {c.skill} model has node dims {list(model.node_dims)}"
+                                 f" but the skill declares {[self.graph.nodes[n].dim for n in nodes]}")
+            name = f"{c.step}:{c}"
+            self.graph.temporal.append(TemporalFactor(name, tuple(nodes), model, tuple(roles),
+                                                      self.frame(c.arm, kinds)))
+            step_bindings.append(StepBinding(c, name, action, bind))
+        for c, b in zip(calls, step_bindings, strict=True):
+            self.skill_constraints(c, b, before)
+        self.update_holding(calls)
+        if len(calls) == 2 and all(c.skill == "move" for c in calls) and \
+                calls[0].args["obj"] == calls[1].args["obj"]:
+            l_, r_ = (f"ee({a})" for a in ("left", "right"))
+            self.graph.spatial.append(SpatialFactor(
+                f"rigid carry {calls[0].args['obj']} @{calls[0].step}",
+                (before[l_], before[r_], self.cur[l_], self.cur[r_]), SameRelativePose(),
+                EQUAL_WEIGHT))
+        self.bindings.append(step_bindings)
+        self.versions.append(dict(self.cur))
+
+    def update_holding(self, calls: list[SkillCall]) -> None:
+        for c in calls:
+            obj = c.args.get("obj")
+            if c.skill == "pick":
+                self.holding[c.arm] = obj
+            elif c.skill == "place":
+                self.holding[c.arm] = None
+            elif c.skill == "regrasp":
+                self.holding["right" if c.arm == "left" else "left"] = None
+                self.holding[c.arm] = obj
+
+    def skill_constraints(self, c: SkillCall, b: StepBinding, before: dict[str, str]) -> None:
+        """The spatial factors a skill brings with it."""
+        if c.skill == "regrasp":
+            other = "right" if c.arm == "left" else "left"
+            self.graph.spatial.append(SpatialFactor(
+                f"hand-over apart @{c.step}", (before[f"ee({other})"], b.nodes["effect_ee"]),
+                MinDistance(HANDOVER_APART, planar=False), EQUAL_WEIGHT))
+        elif c.skill == "place" and self.kinds[c.args["target"]] in ("box", "hammer_box"):
+            lo, hi = box_region(self.scene, c.args["target"], self.kinds[c.args["obj"]])
+            self.graph.spatial.append(SpatialFactor(
+                f"in {c.args['target']} @{c.step}", (b.nodes["effect_obj"],),
+                InRegion(lo, hi), EQUAL_WEIGHT))
+        elif c.skill == "strike":
+            self.add_energy(f"strike aligned @{c.step}", strike_aligned(),
+                            (self.cur[c.args["obj"]], self.cur[c.args["tool"]]), EQUAL_WEIGHT)
+            self.add_energy(f"nail over brick @{c.step}", nail_over_brick(),
+                            (self.cur[c.args["target"]], self.cur[c.args["obj"]]), EQUAL_WEIGHT)
+        elif c.skill == "pour":
+            self.add_energy(f"pour aligned @{c.step}",
+                            pour_aligned(self.kinds[c.args["target"]], self.kinds[c.args["obj"]]),
+                            (self.cur[c.args["target"]], self.cur[c.args["obj"]]), EQUAL_WEIGHT)
+
+    def add_energy(self, name: str, energy: Any, nodes: tuple[str, ...], weight: float,
+                   goal: bool = False) -> None:
+        if all(self.graph.nodes[n].is_observed for n in nodes):
+            return  # nothing to sample: the energy is a constant
+        (self.graph.goal if goal else self.graph.spatial).append(
+            SpatialFactor(name, nodes, energy, weight))
+
+    # ------------------------------------------------------------------ spec constraints
+    def ref(self, text: str, path: tuple[Any, ...]) -> str:
+        assert self.doc is not None
+        r = parse_ref(text, self.doc, path)
+        key = f"ee({r.arm})" if r.arm else str(r.obj)
+        if r.obj is not None and r.obj not in self.kinds:
+            raise self.doc.error(f"unknown object {r.obj!r} in {text!r}", path)
+        k = len(self.versions) - 1 if r.step == "end" else int(r.step)
+        if k >= len(self.versions):
+            raise self.doc.error(f"{text!r} names step {k}, but the skeleton has "
+                                 f"{len(self.versions) - 1} steps", path)
+        return self.versions[k][key]
+
+    def obj_name(self, obj: str, path: tuple[Any, ...]) -> str:
+        if obj not in self.kinds:
+            assert self.doc is not None
+            raise self.doc.error(f"unknown object {obj!r} (the scene has "
+                                 f"{', '.join(self.kinds)})", path)
+        return obj
+
+    def add_spec(self, c: ConstraintSpec, path: tuple[Any, ...], goal: bool) -> None:
+        last = self.versions[-1]
+        if isinstance(c, ApartSpec):
+            self.add_energy(f"apart {c.a} {c.b}", MinDistance(c.distance, planar=False),
+                            (self.ref(c.a, (*path, "a")), self.ref(c.b, (*path, "b"))),
+                            c.weight, goal)
+        elif isinstance(c, InBoxSpec):
+            obj, box = self.obj_name(c.object, (*path, "object")), self.obj_name(c.box, path)
+            lo, hi = box_region(self.scene, box, self.kinds[obj])
+            self.add_energy(f"{obj} in {box}", InRegion(lo, hi), (last[obj],), c.weight, goal)
+        elif isinstance(c, StruckSpec):
+            h, n, b = (self.obj_name(o, path) for o in (c.hammer, c.nail, c.brick))
+            self.add_energy("goal: strike aligned", strike_aligned(), (last[n], last[h]),
+                            c.weight, goal)
+            self.add_energy("goal: nail over brick", nail_over_brick(), (last[b], last[n]),
+                            c.weight, goal)
+        elif isinstance(c, PouredSpec):
+            s, t = self.obj_name(c.source, path), self.obj_name(c.target, path)
+            self.add_energy("goal: pour aligned", pour_aligned(self.kinds[t], self.kinds[s]),
+                            (last[t], last[s]), c.weight, goal)
+        elif isinstance(c, YawSpec):
+            obj = self.obj_name(c.object, (*path, "object"))
+            angle = self.scene.info.get("target_yaw") if c.angle == "scene" else c.angle
+            if angle is None:
+                assert self.doc is not None
+                raise self.doc.error("the scene gives no target_yaw; set angle", path)
+            self.add_energy(f"goal: {obj} yaw", YawUpright(float(angle)), (last[obj],),
+                            c.weight, goal)
+
+
+# ---------------------------------------------------------------------- families
+
+
+def strike_aligned() -> PointOffset:
+    """Hammer face 3–10 cm above the nail's top, facing down (nodes: nail, hammer)."""
+    return PointOffset(KINDS["nail"].point_O("top"), KINDS["hammer"].point_O("face"),
+                       (0.0, 0.0, 0.06), dir_b=KINDS["hammer"].dirs["face"],
+                       target_dir=(0.0, 0.0, -1.0), slack=(0.005, 0.005, 0.03))
+
+
+def nail_over_brick() -> PointOffset:
+    """The nail upright, its tip just above the brick's top (nodes: brick, nail)."""
+    return PointOffset(KINDS["brick"].point_O("top"), KINDS["nail"].point_O("tip"),
+                       (0.0, 0.0, 0.015), dir_b=(0.0, 0.0, 1.0), target_dir=(0.0, 0.0, 1.0),
+                       slack=(0.02, 0.02, 0.01))
+
+
+def pour_aligned(kind_dst: str, kind_src: str) -> PointOffset:
+    """The source mug's opening 5–15 cm above the target's, upright (nodes: target, source)."""
+    return PointOffset(KINDS[kind_dst].point_O("opening"), KINDS[kind_src].point_O("opening"),
+                       (0.0, 0.0, 0.10), dir_b=KINDS[kind_src].dirs["axis"],
+                       target_dir=(0.0, 0.0, 1.0), slack=(0.01, 0.01, 0.04))
+
+
+def box_region(scene: SceneSpec, box: str, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """World-frame bounds for the COM of an object of ``kind`` resting inside ``box``."""
+    from gfc.sim.predicates import BOX_INNER, support_frame
+
+    box_kind = scene.object(box).kind
+    X_WT = support_frame(box_kind, scene.object(box).X_WO)
+    ix, iy = BOX_INNER[box_kind]
+    lo_O, hi_O = KINDS[kind].aabb_O()
+    half = float(max(hi_O[0] - lo_O[0], hi_O[1] - lo_O[1])) / 4  # some margin, any yaw
+    corners = np.array([[sx * (ix / 2 - half), sy * (iy / 2 - half), 0.0]
+                        for sx in (-1, 1) for sy in (-1, 1)])
+    W = corners @ X_WT[:3, :3].T + X_WT[:3, 3]
+    z0 = float(X_WT[2, 3] - lo_O[2])
+    return (np.array([W[:, 0].min(), W[:, 1].min(), z0 - 0.02]),
+            np.array([W[:, 0].max(), W[:, 1].max(), z0 + 0.05]))
+
+
+def compile_task(task: TaskSpec, scene: SceneSpec, library: ModelLibrary) -> CompiledTask:
+    b = _Builder(task, scene, library)
+    for calls in task.steps:
+        b.add_step(calls)
+    for kind in ("constraints", "goal"):
+        for i, c in enumerate(getattr(task, kind)):
+            b.add_spec(c, (kind, i), goal=kind == "goal")
+    try:
+        b.graph.validate()
+    except SpecError as exc:
+        raise SpecError(exc.problem, file=b.file, entry=exc.entry) from None
+    return CompiledTask(task, scene, b.graph, b.bindings, b.versions)
