@@ -3,7 +3,11 @@
     .venv/bin/python bench/bench_network.py [--threads 1 2] [--train-steps 200]
 
 Forward times are of ``LearnedFactor.score`` (one forward pass, σ conditioning cached as in a
-sampling run) and of the raw network with σ computed each call. The signature is a 5-token
+sampling run, node encoders folded) and of the raw network with σ computed each call. By default
+``score`` and training use one thread (``INFERENCE_THREADS``, ``TrainConfig.threads``); the
+``--threads`` list overrides both, to compare. Two threads are only faster on an otherwise idle
+machine; with one other busy process they are slower by orders of magnitude (oversubscribed
+OpenMP), which is why one is the default. The signature is a 5-token
 pick-like factor: object and gripper poses before and after (9-D each: position + 6-D rotation)
 and a 9-D grasp, 45 coordinates; and a 3-token toy factor (5 coordinates).
 """
@@ -18,6 +22,7 @@ import numpy as np
 import torch
 
 from gfc.diffusion import LearnedFactor, TrainConfig, build_network, parse_signature, train_model
+from gfc.diffusion import factor as factor_module
 from gfc.diffusion.schedule import DEFAULT_SCHEDULE
 from gfc.diffusion.train import with_overrides
 
@@ -65,6 +70,7 @@ def _raw(net: torch.nn.Module, x: torch.Tensor) -> None:
 
 def bench_forward(threads: int) -> None:
     torch.set_num_threads(threads)
+    factor_module.INFERENCE_THREADS = threads      # score() otherwise always uses one thread
     for sig in (PICK, TOY):
         torch.manual_seed(0)
         factor = LearnedFactor(build_network(sig.nodes), sig, DEFAULT_SCHEDULE)
@@ -84,7 +90,8 @@ def bench_train(threads: int, steps: int) -> None:
     torch.set_num_threads(threads)
     for sig in (TOY, PICK):
         data = np.random.default_rng(0).normal(size=(4000, sig.dim)).astype(np.float32) * 0.3
-        cfg = with_overrides(TrainConfig(), steps=steps, warmup_steps=min(100, steps))
+        cfg = with_overrides(TrainConfig(), steps=steps, warmup_steps=min(100, steps),
+                             threads=threads)
         result = train_model(data, sig, config=cfg)
         sps = steps * cfg.batch_size / result.seconds
         full = TrainConfig().steps * cfg.batch_size / sps
