@@ -69,12 +69,25 @@ class ComposedField:
         return out
 
     def spatial_score(self, xf: torch.Tensor, sigma: float, *, goals: bool = True) -> torch.Tensor:
+        """Σ −w_eff ∇d over spatial (and goal) terms: closed-form gradients where an energy has
+        them, and ONE autograd pass for all the others together."""
         out = torch.zeros_like(xf)
+        auto = []
         for term in self.layout.spatial:
             if term.goal and not goals:
                 continue
             w = annealed_weight(term.weight, sigma, len(term.energy.node_dims))
-            out.index_add_(1, term.idx, -w * spatial_grad(term, xf[:, term.idx]))
+            grad = getattr(term.energy, "grad", None)
+            if grad is not None:
+                out.index_add_(1, term.idx, -w * grad(xf[:, term.idx]))
+            else:
+                auto.append((term, w))
+        if auto:
+            with torch.enable_grad():
+                xg = xf.detach().requires_grad_(True)
+                total = sum(w * t.energy.energy(xg[:, t.idx]).sum() for t, w in auto)
+                (g,) = torch.autograd.grad(total, xg)
+            out = out - g
         return out
 
     def __call__(self, x: torch.Tensor, sigma: float) -> torch.Tensor:

@@ -1,0 +1,88 @@
+"""Planners: plug-ins of the one evaluation harness (DESIGN.md §7).
+
+A planner turns a task and an observed initial scene into ranked candidate plans. GFC samples
+the whole plan from its factors alone — no simulator call while sampling or ranking — and ranks
+the candidates by their goal energies.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from gfc.compose.field import ComposedField
+from gfc.compose.sampling import SampleResult, sample_plan
+from gfc.errors import GFCError
+from gfc.graph.core import Layout
+from gfc.sim.scene import SceneSpec
+from gfc.tasks.compile import CompiledTask, ModelLibrary, compile_task
+from gfc.tasks.spec import TaskSpec
+
+
+@dataclass
+class Candidate:
+    rank: int
+    index: int                         # position in the sampler's batch
+    goal_energy: float
+    sample: dict[str, np.ndarray]      # node -> (dim,) values (free nodes)
+
+
+@dataclass
+class Plan:
+    planner: str
+    compiled: CompiledTask
+    candidates: list[Candidate]        # best first
+    sample_seconds: float              # the sampler's own wall time, models loaded
+    plan_seconds: float                # compile + sample + rank
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+class Planner(Protocol):
+    name: str
+
+    def plan(self, task: TaskSpec, scene: SceneSpec, seed: int) -> Plan: ...
+
+
+def goal_energies(layout: Layout, result: SampleResult) -> np.ndarray:
+    """Σ w·d over the goal factors for every candidate (N,); lower is better."""
+    free = layout.free_slices()
+    x = torch.zeros(next(iter(result.samples.values())).shape[0], layout.free_dim,
+                    dtype=layout.dtype)
+    for n, s in free.items():
+        x[:, s] = torch.as_tensor(result.samples[n], dtype=layout.dtype)
+    xf = ComposedField(layout).full(x, 0.0)
+    total = torch.zeros(x.shape[0], dtype=layout.dtype)
+    for term in layout.spatial:
+        if term.goal:
+            total = total + term.weight * term.energy.energy(xf[:, term.idx]).detach()
+    return total.numpy().astype(np.float64)
+
+
+class GFCPlanner:
+    """Generative Factor Chaining: compose the skill factors, sample N plans, rank by goal."""
+
+    def __init__(self, library: ModelLibrary, *, candidates: int = 10, steps: int = 50,
+                 sampler: str = "sde", **sampler_options: Any) -> None:
+        if candidates < 1:
+            raise GFCError(f"candidates must be >= 1, got {candidates}")
+        self.library, self.candidates, self.steps = library, candidates, steps
+        self.sampler, self.options = sampler, sampler_options
+        self.name = "gfc" if sampler == "sde" and not sampler_options else f"gfc-{sampler}"
+
+    def plan(self, task: TaskSpec, scene: SceneSpec, seed: int) -> Plan:
+        t0 = time.perf_counter()
+        compiled = compile_task(task, scene, self.library)
+        layout = compiled.graph.compile()
+        res = sample_plan(layout, self.candidates, steps=self.steps, sampler=self.sampler,
+                          seed=seed, **self.options)
+        energy = goal_energies(layout, res)
+        order = np.argsort(energy, kind="stable")
+        cands = [Candidate(r, int(i), float(energy[i]),
+                           {n: a[i] for n, a in res.samples.items()})
+                 for r, i in enumerate(order)]
+        return Plan(self.name, compiled, cands, res.seconds, time.perf_counter() - t0,
+                    {"sampler": self.sampler, "steps": self.steps, **self.options})

@@ -1,0 +1,155 @@
+"""Task specs compile to factor graphs; malformed specs get a clear error naming the line;
+hand-set plan parameters execute through the same path the planner's samples take."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gfc import geometry as gm
+from gfc.compose import sample_plan
+from gfc.compose.analytic import GaussianFactor
+from gfc.errors import GFCError, SpecError
+from gfc.sim.scene import make_task_scene
+from gfc.tasks import task_names, task_path
+from gfc.tasks.compile import compile_task, skill_spec
+from gfc.tasks.spec import load_task
+
+
+class StubLibrary:
+    """Gaussian stand-ins with each skill's declared node dims (structure tests only)."""
+
+    def __init__(self) -> None:
+        self.cache: dict[tuple, GaussianFactor] = {}
+
+    def model(self, skill: str, obj: str, target: str | None = None) -> GaussianFactor:
+        key = (skill, obj, target)
+        if key not in self.cache:
+            sp = skill_spec(skill)
+            dims = [9] * len(sp.pre) + [sp.params.dim] + [9] * len(sp.effect)
+            roles = ["pre"] * len(sp.pre) + ["action"] + ["effect"] * len(sp.effect)
+            self.cache[key] = GaussianFactor(np.zeros(sum(dims)), np.eye(sum(dims)), dims, roles)
+        return self.cache[key]
+
+
+HORIZON = {"hammer_place": 4, "hammer_nail": 11, "pour_cup": 5, "pot_reorient": 4}
+
+
+@pytest.mark.parametrize("name", sorted(HORIZON))
+def test_every_task_compiles_and_samples(name: str) -> None:
+    assert name in task_names()
+    task = load_task(task_path(name))
+    assert task.horizon == HORIZON[name]
+    ct = compile_task(task, make_task_scene(task.scene, 0), StubLibrary())
+    g = ct.graph
+    assert g.goal, "every task ranks by a goal"
+    assert g.compensated_nodes()
+    learned = [c for c in task.calls if skill_spec(c.skill).learned]
+    assert len(g.temporal) == len(learned)
+    res = sample_plan(g, 4, sampler="sde", steps=10, seed=0)
+    assert all(np.isfinite(a).all() for a in res.samples.values())
+
+
+def test_hammer_nail_graph_matches_the_design_example() -> None:
+    task = load_task(task_path("hammer_nail"))
+    g = compile_task(task, make_task_scene("hammer_nail", 0), StubLibrary()).graph
+    deg = g.temporal_degree()
+    # hammer^2 is the effect of move (6) and a pre-condition of regrasp (7) and move (10)
+    assert deg["hammer^2"] == 3 and "hammer^2" in g.compensated_nodes()
+    names = {f.name for f in g.spatial}
+    assert {"hand-over apart @7", "strike aligned @10", "nail over brick @10"} <= names
+    # one model object per skill and object: the two hammer moves share one batched model
+    moves = [f for f in g.temporal if ":move(" in f.name and "hammer" in f.name]
+    assert len(moves) == 2 and moves[0].model is moves[1].model
+
+
+def test_pot_carry_is_rigid_and_parallel() -> None:
+    task = load_task(task_path("pot_reorient"))
+    g = compile_task(task, make_task_scene("pot_reorient", 0), StubLibrary()).graph
+    assert any(f.name.startswith("rigid carry pot") and len(f.nodes) == 4 for f in g.spatial)
+    assert len(task.steps[0]) == 2 and len(task.steps[1]) == 2
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "task.yaml"
+    p.write_text(text)
+    return p
+
+
+BASE = """\
+name: t
+scene: hammer_place
+skeleton:
+  - pick(left, hammer)
+  - move(left, hammer)
+  - regrasp(right, hammer)
+  - place(right, hammer, box)
+goal:
+  - {kind: in_box, object: hammer, box: box}
+"""
+
+
+def compile_text(tmp_path: Path, text: str) -> None:
+    task = load_task(write(tmp_path, text))
+    compile_task(task, make_task_scene(task.scene, 0), StubLibrary())
+
+
+def test_unknown_skill_names_the_line(tmp_path: Path) -> None:
+    text = BASE.replace("move(left, hammer)", "fly(left, hammer)")
+    with pytest.raises(SpecError, match=r"task.yaml:5: skeleton: unknown skill 'fly'"):
+        compile_text(tmp_path, text)
+
+
+def test_unknown_object_names_the_line(tmp_path: Path) -> None:
+    text = BASE.replace("pick(left, hammer)", "pick(left, spoon)")
+    with pytest.raises(SpecError, match=r"task.yaml:4: skeleton step 1: pick\(left, spoon\): "
+                                        r"unknown object 'spoon'"):
+        compile_text(tmp_path, text)
+
+
+def test_arm_holding_two_objects(tmp_path: Path) -> None:
+    text = BASE.replace("  - move(left, hammer)\n", "  - pick(left, box)\n")
+    with pytest.raises(SpecError, match=r"task.yaml:5: .*the left arm already holds 'hammer'"):
+        compile_text(tmp_path, text)
+
+
+def test_constraint_on_a_missing_node(tmp_path: Path) -> None:
+    text = BASE + "constraints:\n  - {kind: apart, a: ee(left)@2, b: ee(right)@9, distance: 0.1}\n"
+    with pytest.raises(SpecError, match=r"task.yaml:11: .*names step 9, but the skeleton has 4"):
+        compile_text(tmp_path, text)
+    text = BASE + "constraints:\n  - {kind: apart, a: saw@1, b: ee(right)@3, distance: 0.1}\n"
+    with pytest.raises(SpecError, match=r"task.yaml:11: unknown object 'saw'"):
+        compile_text(tmp_path, text)
+
+
+def test_bad_schema_and_unknown_task(tmp_path: Path) -> None:
+    with pytest.raises(SpecError, match=r"task.yaml:9: goal\[0\]\.object"):
+        compile_text(tmp_path, BASE.replace("object: hammer, ", ""))
+    with pytest.raises(GFCError, match="unknown task 'nope'"):
+        task_path("nope")
+
+
+@pytest.mark.slow
+def test_hand_set_parameters_execute_hammer_place() -> None:
+    """The planner's execution path (action nodes -> executor parameters, frames included)
+    carries out the scripted hand-over when its action nodes hold the scripted values."""
+    from gfc.eval.execute import execute_plan
+    from gfc.skills.scripted import HAMMER_NEAR_HEAD, HAMMER_TAIL, HANDOVER_X_WO
+
+    task = load_task(task_path("hammer_place"))
+    ct = compile_task(task, make_task_scene("hammer_place", 0), StubLibrary())
+    actions = {b.call.skill: b.action for step in ct.bindings for b in step}
+    sample = {n: np.zeros(ct.graph.nodes[n].dim) for n in ct.graph.free_nodes()}
+    sample[actions["pick"]] = gm.pose_to_vec9(HAMMER_NEAR_HEAD)
+    sample[actions["move"]] = gm.pose_to_vec9(HANDOVER_X_WO @ HAMMER_NEAR_HEAD)  # X_WE, world
+    sample[actions["regrasp"]] = gm.pose_to_vec9(HAMMER_TAIL)
+    sample[actions["place"]] = gm.pose_to_vec9(gm.make((0.079, 0.0, 0.02)))
+    ex = execute_plan(ct, sample)
+    assert [s.status for s in ex.steps] == ["success"] * 4, ex.steps
+    assert ex.goal_reached and ex.success
+    # a grasp far from the hammer is a failure of the pick, and the run stops there
+    sample[actions["pick"]] = gm.pose_to_vec9(gm.make((0.0, 0.0, 0.5)) @ HAMMER_NEAR_HEAD)
+    ex = execute_plan(ct, sample)
+    assert len(ex.steps) == 1 and ex.steps[0].status != "success" and not ex.success
