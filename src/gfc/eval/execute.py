@@ -8,6 +8,7 @@ otherwise one after the other, as in the paper's serialised tables.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -133,16 +134,19 @@ def goal_reached(world: World, compiled: CompiledTask) -> tuple[bool, str]:
 
 
 def execute_plan(compiled: CompiledTask, sample: dict[str, np.ndarray], *, seed: int = 0,
-                 recorder: Any = None) -> Execution:
-    """Run one candidate (``sample``: node -> (dim,) values) in a fresh world of its scene."""
+                 on_step: Callable[[int, World], None] | None = None) -> Execution:
+    """Run one candidate (``sample``: node -> (dim,) values) in a fresh world of its scene.
+    ``on_step(k, world)`` is called before the first step (k = 0) and after each step."""
     ex = Execution()
     with World(compiled.scene, seed=seed) as world:
-        if recorder is not None:
-            world.recorder = recorder
+        if on_step is not None:
+            on_step(0, world)
         for k, bs in enumerate(compiled.bindings, start=1):
             out = _execute_step(world, bs, sample)
             ex.steps.append(StepRecord(k, [str(b.call) for b in bs], out.status.value,
                                        out.reason, out.seconds))
+            if on_step is not None:
+                on_step(k, world)
             if out.status is not Status.SUCCESS:
                 return ex
         ex.goal_reached, ex.goal_reason = goal_reached(world, compiled)
