@@ -34,7 +34,8 @@ class StubLibrary:
         return self.cache[key]
 
 
-HORIZON = {"hammer_place": 4, "hammer_nail": 11, "pour_cup": 5, "pot_reorient": 4}
+HORIZON = {"hammer_place": 4, "hammer_nail": 11, "pour_cup": 5, "pot_reorient": 4,
+           "hammer_nail_v1": 16, "hammer_nail_v2": 18}
 
 
 @pytest.mark.parametrize("name", sorted(HORIZON))

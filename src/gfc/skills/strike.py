@@ -3,7 +3,9 @@
 Pre-condition (its spatial factor): the hammer's striking face points down, directly above the
 nail's top (gfc.sim.predicates.head_aligned), and the nail stands over the brick. The effect is
 a deterministic motion: the hammer is driven straight down, fast, to 1 cm below the nail top.
-Success (the ``struck`` predicate) needs the hammer to touch the nail during the strike.
+Success (the ``struck`` predicate) needs the hammer to touch the nail during the strike. The
+arm holding the nail then lets it go (part of the designed effect, S5: the nail is driven), so
+the extended tasks can hand the hammer back to that arm.
 """
 
 from __future__ import annotations
@@ -12,9 +14,10 @@ from gfc import geometry as gm
 from gfc.sim import predicates as pr
 from gfc.sim.world import World
 from gfc.skills.base import ParamSpace, Skill, SkillOutcome, SkillSpec, fail1, fail3, run_guarded
-from gfc.skills.motion import check_holding
+from gfc.skills.motion import backed_off, check_holding, open_gripper, straight
 
 OVERSHOOT = 0.01
+RELEASE_RETREAT = 0.08  # m the nail-holding gripper backs off after the strike
 
 
 class Strike(Skill):
@@ -56,6 +59,13 @@ class Strike(Skill):
             check_holding(world, arm)
             world.events.append({"event": "struck", "hammer": hammer, "nail": nail,
                                  "brick": brick})
+            # the deterministic effect: the nail, now driven, is let go by the arm holding it
+            for other in world.holder_of(nail):
+                open_gripper(world, other)
+                world.held[other] = None
+                straight(world, other, backed_off(world.ee_pose(other), RELEASE_RETREAT), None,
+                         "release the struck nail")
+            world.settle(60)
             return ""
 
         return run_guarded("strike", world, body)

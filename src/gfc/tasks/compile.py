@@ -182,7 +182,7 @@ class _Builder:
         return call.args[role]
 
     def check_call(self, call: SkillCall) -> None:
-        for role, obj in call.args.items():
+        for obj in call.args.values():
             if obj not in self.kinds:
                 raise self.error(call, f"unknown object {obj!r} (the scene "
                                  f"{self.scene.task!r} has {', '.join(self.kinds)})")
@@ -246,8 +246,9 @@ class _Builder:
                 nodes.append(n), kinds.append("world_pose"), roles.append("effect")
                 bind[f"effect_{role}"] = n
             if tuple(model.node_dims) != tuple(self.graph.nodes[n].dim for n in nodes):
+                declared = [self.graph.nodes[n].dim for n in nodes]
                 raise self.error(c, f"the {c.skill} model has node dims {list(model.node_dims)}"
-                                 f" but the skill declares {[self.graph.nodes[n].dim for n in nodes]}")
+                                 f" but the skill declares {declared}")
             name = f"{c.step}:{c}"
             self.graph.temporal.append(TemporalFactor(name, tuple(nodes), model, tuple(roles),
                                                       self.frame(c.arm, kinds)))
@@ -275,6 +276,10 @@ class _Builder:
             elif c.skill == "regrasp":
                 self.holding["right" if c.arm == "left" else "left"] = None
                 self.holding[c.arm] = obj
+            elif c.skill == "strike":            # the struck nail is let go (Strike's effect)
+                for arm, held in self.holding.items():
+                    if held == c.args["obj"]:
+                        self.holding[arm] = None
 
     def skill_constraints(self, c: SkillCall, b: StepBinding, before: dict[str, str]) -> None:
         """The spatial factors a skill brings with it."""
@@ -283,7 +288,8 @@ class _Builder:
             self.graph.spatial.append(SpatialFactor(
                 f"hand-over apart @{c.step}", (before[f"ee({other})"], b.nodes["effect_ee"]),
                 MinDistance(HANDOVER_APART, planar=False), EQUAL_WEIGHT))
-        elif c.skill == "place" and self.kinds[c.args["target"]] in ("box", "hammer_box"):
+        elif c.skill == "place" and self.kinds[c.args["target"]] in ("box", "hammer_box") \
+                and self.kinds[c.args["obj"]] != "lid":   # a lid on a box covers it
             lo, hi = box_region(self.scene, c.args["target"], self.kinds[c.args["obj"]])
             self.graph.spatial.append(SpatialFactor(
                 f"in {c.args['target']} @{c.step}", (b.nodes["effect_obj"],),
@@ -325,6 +331,14 @@ class _Builder:
                                  f"{', '.join(self.kinds)})", path)
         return obj
 
+    def at_skill(self, skill: str) -> dict[str, str]:
+        """The node versions just before the first ``skill`` call (its pre-condition
+        nodes), or the last versions if the skeleton has none."""
+        for k, calls in enumerate(self.task.steps):
+            if any(c.skill == skill for c in calls):
+                return self.versions[k]
+        return self.versions[-1]
+
     def add_spec(self, c: ConstraintSpec, path: tuple[Any, ...], goal: bool) -> None:
         last = self.versions[-1]
         if isinstance(c, ApartSpec):
@@ -337,14 +351,16 @@ class _Builder:
             self.add_energy(f"{obj} in {box}", InRegion(lo, hi), (last[obj],), c.weight, goal)
         elif isinstance(c, StruckSpec):
             h, n, b = (self.obj_name(o, path) for o in (c.hammer, c.nail, c.brick))
-            self.add_energy("goal: strike aligned", strike_aligned(), (last[n], last[h]),
+            at = self.at_skill("strike")
+            self.add_energy("goal: strike aligned", strike_aligned(), (at[n], at[h]),
                             c.weight, goal)
-            self.add_energy("goal: nail over brick", nail_over_brick(), (last[b], last[n]),
+            self.add_energy("goal: nail over brick", nail_over_brick(), (at[b], at[n]),
                             c.weight, goal)
         elif isinstance(c, PouredSpec):
             s, t = self.obj_name(c.source, path), self.obj_name(c.target, path)
+            at = self.at_skill("pour")
             self.add_energy("goal: pour aligned", pour_aligned(self.kinds[t], self.kinds[s]),
-                            (last[t], last[s]), c.weight, goal)
+                            (at[t], at[s]), c.weight, goal)
         elif isinstance(c, YawSpec):
             obj = self.obj_name(c.object, (*path, "object"))
             angle = self.scene.info.get("target_yaw") if c.angle == "scene" else c.angle
