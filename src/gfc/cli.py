@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "gfc.compose.cli",      # sample, demo
     "gfc.diffusion.cli",    # train
     "gfc.sim.cli",          # render
+    "gfc.data.cli",         # collect, build-library, skills, eval-skills
     "gfc.eval.cli",         # tasks, plan, eval
 )
 

@@ -129,6 +129,19 @@ class SkillSpec:
     effect: tuple[str, ...]
     learned: bool = True
     description: str = ""
+    #: the pre / effect roles the learned model covers, where they differ from ``pre`` /
+    #: ``effect`` (None: the same). ReGrasp's model is built from Pick and Move data (S5), which
+    #: holds no second gripper, so it covers ("obj",) -> ("ee",) only.
+    model_pre: tuple[str, ...] | None = None
+    model_effect: tuple[str, ...] | None = None
+
+    @property
+    def learned_pre(self) -> tuple[str, ...]:
+        return self.pre if self.model_pre is None else self.model_pre
+
+    @property
+    def learned_effect(self) -> tuple[str, ...]:
+        return self.effect if self.model_effect is None else self.model_effect
 
 
 PLANNING_TIMEOUT = 3.0

@@ -53,6 +53,22 @@ class Move(Skill):
         return run_guarded("move", world, body)
 
     @staticmethod
+    def propose(rng: np.random.Generator) -> Array:
+        """A broad random X_BE over the arm's workspace above the table.
+
+        Position uniform in a box in front of the base (x 0.2–0.75 m, |y| ≤ 0.75 m, z 0.08–0.55
+        m: this covers the strip both arms share, base y ≈ ∓0.4 m); orientation: the gripper
+        pointing down, turned by a random yaw, then tilted about a random horizontal axis by up
+        to 0.5 rad (60%) or 0.5–1.6 rad (40%: sideways grasps, a hammer face down, a mug poured).
+        """
+        p = rng.uniform((0.2, -0.75, 0.08), (0.75, 0.75, 0.55))
+        tilt = rng.uniform(0.0, 0.5) if rng.random() < 0.6 else rng.uniform(0.5, 1.6)
+        phi = rng.uniform(-np.pi, np.pi)
+        R_tilt = gm.rot_z(phi) @ gm.rot_x(tilt) @ gm.rot_z(-phi)
+        R = R_tilt @ gm.rot_z(rng.uniform(-np.pi, np.pi)) @ gm.rot_x(np.pi)
+        return gm.make(p, R)
+
+    @staticmethod
     def execute_parallel(world: World, targets: dict[str, Array]) -> SkillOutcome:
         """Two Moves in one step: ``targets`` maps arm -> X_BE."""
         def body() -> str:

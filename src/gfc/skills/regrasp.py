@@ -36,6 +36,8 @@ class ReGrasp(Skill):
         pre=("obj", "other_ee", "ee"),
         effect=("ee", "other_ee"),
         description="hand-over: take an object from the other arm's gripper",
+        model_pre=("obj",),
+        model_effect=("ee",),
     )
 
     @staticmethod

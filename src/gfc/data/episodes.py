@@ -1,0 +1,467 @@
+"""Executing data proposals in the simulator: one *chunk* of a model's collection.
+
+A chunk is a fixed number of proposals of one skill model, run in one freshly built World with
+its own seed, so its result depends on (model, chunk index, base seed) only — never on which
+worker ran it or what ran before. Within a chunk, scenes are re-randomised by teleporting the
+objects (a World build costs ~0.65 s; a layout a few ms), and the arms stay where the last skill
+left them, so the gripper's pre-condition pose is as varied as a planner will see it.
+
+Setup steps (the Pick that gives a Move or a Place something to hold, the hook for Push / Pull)
+are not data of the chunk's model; they are counted as ``setup`` attempts.
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as pb
+
+from gfc import geometry as gm
+from gfc.data.models import ModelKey
+from gfc.geometry import Array
+from gfc.sim import predicates as pr
+from gfc.sim.arm import ARM_JOINTS, FINGER_JOINTS, FINGER_OPEN, HOME_Q
+from gfc.sim.objects import BOX_HEIGHT, KINDS
+from gfc.sim.scene import ObjectSpec, SceneSpec, in_box_pose, on_table
+from gfc.sim.world import World
+from gfc.skills.base import SkillOutcome, Status
+from gfc.skills.move import Move
+from gfc.skills.pick import Pick, top_grasp
+from gfc.skills.place import Place
+from gfc.skills.push_pull import Pull, Push
+
+STATUSES = ("success", "type1", "type2", "type3")
+SETUP_PICK_TRIES = 12
+MOVES_PER_GRASP = 5
+BOX_KINDS = ("box", "hammer_box")
+
+
+def chunk_seed(base_seed: int, model: str, chunk: int) -> int:
+    """The seed of one chunk: a function of (base seed, model name, chunk index) only."""
+    ss = np.random.SeedSequence([int(base_seed), zlib.crc32(model.encode()), int(chunk)])
+    return int(ss.generate_state(1)[0])
+
+
+@dataclass
+class ChunkResult:
+    model: str
+    chunk: int
+    seed: int
+    nodes: dict[str, list[Array]]
+    arm: list[int] = field(default_factory=list)
+    grasp: list[Array] = field(default_factory=list)  # measured X_OG (vec9), Pick/Move only
+    counts: dict[str, int] = field(default_factory=dict)
+    reasons: dict[str, int] = field(default_factory=dict)
+    seconds: float = 0.0
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The chunk as plain arrays (the shard format, see gfc.data.store)."""
+        out: dict[str, np.ndarray] = {}
+        m = len(self.arm)
+        for name, rows in self.nodes.items():
+            dim = len(rows[0]) if rows else 0
+            out[f"node/{name}"] = (np.asarray(rows, dtype=np.float64).reshape(m, -1)
+                                   if rows else np.zeros((0, dim)))
+        out["arm"] = np.asarray(self.arm, dtype=np.int8)
+        if len(self.grasp) == m:
+            out["grasp"] = np.asarray(self.grasp, dtype=np.float64).reshape(m, 9)
+        return out
+
+
+# --------------------------------------------------------------------------- world handling
+def vec_B(world: World, arm: str, X_W: Array) -> Array:
+    """A world pose as the 9-vector of the pose in ``arm``'s base frame."""
+    return gm.pose_to_vec9(gm.inverse(world.X_WB[arm]) @ X_W)
+
+
+def obj_B(world: World, arm: str, name: str) -> Array:
+    return vec_B(world, arm, world.object_pose(name))
+
+
+def ee_B(world: World, arm: str) -> Array:
+    return gm.pose_to_vec9(world.X_BE(arm))
+
+
+def target_B(world: World, arm: str, target: str) -> Array:
+    """The place target's node: a box's object pose; the table's frame (W)."""
+    X_W = np.eye(4) if target == "table" else world.object_pose(target)
+    return vec_B(world, arm, X_W)
+
+
+def teleport(world: World, poses: dict[str, Array]) -> None:
+    for name, X in poses.items():
+        p, q = gm.to_pybullet(X)
+        body = world.objects[name]
+        pb.resetBasePositionAndOrientation(body, p, q, physicsClientId=world.client)
+        pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=world.client)
+
+
+def release_hands(world: World, rng: np.random.Generator, p_home: float = 0.25) -> None:
+    """Open both grippers at once, forget what they held; send an arm home with p_home."""
+    for arm, body in world.arms.items():
+        h = world.held[arm]
+        if h is not None and h.constraint is not None:
+            world.detach(h.constraint)
+        world.held[arm] = None
+        for j in FINGER_JOINTS:
+            pb.resetJointState(body, j, FINGER_OPEN, physicsClientId=world.client)
+        world.finger_targets[arm] = FINGER_OPEN
+        if rng.random() < p_home:
+            for j, v in zip(ARM_JOINTS, HOME_Q, strict=True):
+                pb.resetJointState(body, j, float(v), physicsClientId=world.client)
+        world.targets[arm] = world.arm_q(arm)
+        world.target_vel[arm] = np.zeros(7)
+    world._apply_motors()  # the motor targets must follow the teleported joints
+
+
+def _radius(kind: str) -> float:
+    lo, hi = KINDS[kind].aabb_O()
+    return float(np.hypot(*(hi - lo)[:2]) / 2)
+
+
+def _free_spot(rng: np.random.Generator, kind: str, placed: list[tuple[Array, float]],
+               sampler: Callable[[], Array], tries: int = 60) -> Array | None:
+    r = _radius(kind)
+    for _ in range(tries):
+        xy = sampler()
+        if all(np.linalg.norm(xy - c) > r + rc + 0.02 for c, rc in placed):
+            placed.append((xy, r))
+            return xy
+    return None
+
+
+def in_base(world: World, arm: str, lo: tuple[float, float], hi: tuple[float, float],
+            rng: np.random.Generator) -> Callable[[], Array]:
+    def f() -> Array:
+        p = rng.uniform(lo, hi)
+        return (world.X_WB[arm] @ np.array([p[0], p[1], 0.0, 1.0]))[:2]
+    return f
+
+
+def on_table_anywhere(rng: np.random.Generator) -> Callable[[], Array]:
+    return lambda: rng.uniform((0.2, -0.85), (0.8, 0.85))
+
+
+# --------------------------------------------------------------------------- scenes
+def scene_for(key: ModelKey) -> SceneSpec:
+    """The objects of a model's collection scenes (their poses are re-randomised per layout)."""
+    if key.skill in ("push", "pull"):
+        kinds = [key.tool or "hook", key.obj]
+    else:
+        kinds = [key.obj] + [k for k in BOX_KINDS if k != key.obj]
+    objs = [ObjectSpec(k, k, on_table(k, 0.5 + 0.4 * i, 2.0 + 0.6 * i))
+            for i, k in enumerate(kinds)]
+    return SceneSpec(f"collect_{key.name}", 0, objs)
+
+
+def layout(world: World, key: ModelKey, rng: np.random.Generator) -> str:
+    """Re-randomise the scene for one proposal (or one held-object episode); returns the arm."""
+    release_hands(world, rng)
+    arm = str(rng.choice(list(world.arms)))
+    poses: dict[str, Array] = {}
+    placed: list[tuple[Array, float]] = []
+    obj = key.obj
+    if key.skill in ("push", "pull"):
+        tool = key.tool or "hook"
+        xy = _free_spot(rng, tool, placed, in_base(world, arm, (0.3, -0.3), (0.42, 0.3), rng))
+        poses[tool] = on_table(tool, *xy, yaw=rng.uniform(-0.5, 0.5))  # type: ignore[misc]
+        xy = _free_spot(rng, obj, placed, in_base(world, arm, (0.4, -0.35), (0.7, 0.35), rng))
+        poses[obj] = on_table(obj, *(xy if xy is not None else (0.6, 2.0)),
+                              yaw=rng.uniform(-np.pi, np.pi))
+        teleport(world, poses)
+        world.settle(30)
+        return arm
+    near = in_base(world, arm, (0.3, -0.5), (0.7, 0.5), rng)
+    target = key.target if key.skill == "place" else None
+    if target in BOX_KINDS:  # the target box within the arm's reach
+        xy = _free_spot(rng, target, placed,
+                        in_base(world, arm, (0.35, -0.4), (0.65, 0.4), rng))
+        poses[target] = on_table(target, *xy, yaw=rng.uniform(-np.pi, np.pi))  # type: ignore
+    container = None
+    if key.skill == "pick":
+        u = rng.random()
+        if obj == "hammer" and u < 0.4 or obj == "lid" and u < 0.4:
+            container = "hammer_box"
+        elif obj == "cube" and u < 0.3:
+            container = "box"
+    if container is not None:
+        xy = _free_spot(rng, container, placed, near)
+        X_box = on_table(container, *xy, yaw=rng.uniform(-np.pi, np.pi))  # type: ignore
+        poses[container] = X_box
+        if obj == "lid":
+            lid_z = BOX_HEIGHT - float(KINDS[container].com[2]) + KINDS["lid"].bottom
+            poses[obj] = X_box @ gm.make((0, 0, lid_z), gm.rot_z(rng.choice([0.0, np.pi])))
+        else:
+            poses[obj] = in_box_pose(obj, X_box, rng.uniform(-0.01, 0.01),
+                                     rng.uniform(-0.01, 0.01),
+                                     yaw=float(rng.choice([0.0, np.pi])) if obj == "hammer"
+                                     else rng.uniform(-np.pi, np.pi), box_kind=container)
+    else:
+        xy = _free_spot(rng, obj, placed, near)
+        if xy is None:
+            xy = near()
+        poses[obj] = on_table(obj, *xy, yaw=rng.uniform(-np.pi, np.pi))
+    for k in BOX_KINDS:
+        if k in world.objects and k not in poses:
+            xy = _free_spot(rng, k, placed, on_table_anywhere(rng))
+            poses[k] = on_table(k, *(xy if xy is not None else (0.6, 2.0 + len(poses))),
+                                yaw=rng.uniform(-np.pi, np.pi))
+    teleport(world, poses)
+    world.settle(30)
+    return arm
+
+
+# --------------------------------------------------------------------------- proposals
+def propose_place(world: World, arm: str, obj: str, target: str,
+                  rng: np.random.Generator) -> Array:
+    """X_TO: the held object's current tilt, a new yaw, a spot in the target's support frame.
+
+    Table: anywhere in front of the acting arm (B: x 0.25–0.75 m, |y| ≤ 0.6 m); a box: within
+    the inner third, the object's yaw aligned with the box (hammer along the long side).
+    """
+    kind = world.kinds[obj]
+    X_WO = world.object_pose(obj)
+    R_flat = gm.rot_z(-gm.yaw_of(X_WO)) @ X_WO[:3, :3]
+    if target == "table":
+        p_B = rng.uniform((0.25, -0.6), (0.75, 0.6))
+        xy = (world.X_WB[arm] @ np.array([p_B[0], p_B[1], 0.0, 1.0]))[:2]
+        yaw = rng.uniform(-np.pi, np.pi)
+    else:
+        ix, iy = pr.BOX_INNER[world.kinds[target]]
+        xy = rng.uniform((-ix / 6, -iy / 6), (ix / 6, iy / 6))
+        turns = (0.0, np.pi) if kind == "hammer" else (0.0, np.pi / 2, np.pi, -np.pi / 2)
+        yaw = float(rng.choice(turns)) + rng.normal(0.0, 0.08)
+    # in T (z up for every target): a heading ``yaw`` about T's z, then upright (70%; the
+    # gripper turns to make up for its grasp's tilt) or the object's current tilt in hand
+    R_T = gm.rot_z(yaw) @ (np.eye(3) if rng.random() < 0.7 else R_flat)
+    lo, hi = pr.world_aabb(kind, gm.make((0.0, 0.0, 0.0), R_T))
+    centre = (lo + hi) / 2  # the object's footprint, not its COM, goes to the chosen spot
+    X_TO = gm.make((xy[0] - centre[0], xy[1] - centre[1], -lo[2] + rng.uniform(0.003, 0.012)),
+                   R_T)
+    return X_TO
+
+
+MAX_GRASP_WIDTH = 0.075  # the Panda opens 8 cm
+BROAD_PICK = 0.15  # share of Pick proposals drawn from Pick.propose (anywhere in the bounds)
+
+
+def propose_grasp(kind: str, rng: np.random.Generator) -> Array:
+    """X_OG around the object: a top-down grasp across a graspable part, anywhere along it.
+
+    A part is graspable if one horizontal side fits between the fingers; parts are chosen by
+    length (so a hammer's grasps spread over the whole handle, with some on the head); the
+    fingers close across the narrow side (or either side of a small part), at a random point
+    along the long side, 6 mm to 2.5 cm below the part's top, with a little yaw and tilt noise.
+    A share ``BROAD_PICK`` comes from Pick.propose instead (top-down or sideways, anywhere).
+    """
+    k = KINDS[kind]
+    parts = [p for p in k.parts if p.shape == "box" and min(p.size[:2]) <= MAX_GRASP_WIDTH]
+    if not parts or rng.random() < BROAD_PICK:
+        return Pick.propose(kind, rng)
+    w = np.array([max(p.size[:2]) for p in parts])
+    part = parts[int(rng.choice(len(parts), p=w / w.sum()))]
+    X_OP = k.part_pose_O(part)
+    sx, sy, sz = part.size
+    axes = [i for i in (0, 1) if part.size[i] <= MAX_GRASP_WIDTH]
+    if len(axes) == 2 and rng.random() < 0.7:
+        axes = [0 if sx <= sy else 1]
+    close = int(rng.choice(axes))
+    along = 1 - close
+    p = np.zeros(3)
+    half = max(part.size[along] / 2 - 0.012, 0.0)
+    p[along] = rng.uniform(-half, half)
+    p[close] = rng.normal(0.0, 0.003)
+    p[2] = sz / 2 - rng.uniform(0.006, max(0.007, min(0.6 * sz, 0.025)))
+    # fingers travel along E's y: along the part's x -> yaw -90°, along its y -> yaw 0
+    yaw = (-np.pi / 2 if close == 0 else 0.0) + float(rng.choice([0.0, np.pi])) \
+        + rng.normal(0.0, 0.12)
+    R_PE = gm.rot_z(yaw) @ gm.rot_x(np.pi) @ gm.rot_y(rng.normal(0.0, 0.08))
+    return X_OP @ gm.make(p, R_PE)
+
+
+def propose_hook(cube_B: Array, direction: float, rng: np.random.Generator) -> Array:
+    """(x, y, r, θ) near the object: the hook's bar just beyond (Pull) / before (Push) it."""
+    if rng.random() < 0.15:
+        return Push.propose(rng)
+    c = cube_B[:2]
+    th = float(np.arctan2(c[1], c[0]))
+    u, n = np.array([np.cos(th), np.sin(th)]), np.array([-np.sin(th), np.cos(th)])
+    back = rng.uniform(0.135, 0.175) if direction > 0 else rng.uniform(0.04, 0.075)
+    p = c - u * back - n * rng.uniform(0.03, 0.06)
+    return np.array([p[0], p[1], rng.uniform(0.06, 0.22), th + rng.normal(0.0, 0.08)])
+
+
+def hook_grasp(rng: np.random.Generator) -> Array:
+    return top_grasp(0.0, rng.normal(0.0, 0.15), x=rng.uniform(-0.15, -0.06))
+
+
+# --------------------------------------------------------------------------- one chunk
+class _Chunk:
+    def __init__(self, key: ModelKey, chunk: int, seed: int) -> None:
+        self.key = key
+        self.rng = np.random.default_rng(seed)
+        self.res = ChunkResult(key.name, chunk, seed, {n: [] for n in key.node_names})
+        self.res.counts = {s: 0 for s in STATUSES} | {"attempts": 0, "setup_attempts": 0,
+                                                      "setup_failures": 0}
+        self.world = World(scene_for(key), seed=int(self.rng.integers(1 << 31)))
+
+    def count(self, o: SkillOutcome) -> None:
+        c = self.res.counts
+        c["attempts"] += 1
+        c[o.status.value] += 1
+        if not o.ok:
+            why = f"{o.status.value}: {o.reason.split('(')[0].strip()[:60]}"
+            self.res.reasons[why] = self.res.reasons.get(why, 0) + 1
+
+    def record(self, arm: str, values: dict[str, Array], grasp: Array | None = None) -> None:
+        for n in self.key.node_names:
+            self.res.nodes[n].append(np.asarray(values[n], dtype=float))
+        self.res.arm.append(0 if arm == "left" else 1)
+        if grasp is not None:
+            self.res.grasp.append(grasp)
+
+    def setup_pick(self, arm: str, obj: str, grasp: Callable[[], Array]) -> bool:
+        for _ in range(SETUP_PICK_TRIES):
+            self.res.counts["setup_attempts"] += 1
+            o = Pick.execute(self.world, arm, obj, grasp())
+            if o.ok:
+                return True
+            self.res.counts["setup_failures"] += 1
+            why = f"setup {o.status.value}: {o.reason.split('(')[0].strip()[:60]}"
+            self.res.reasons[why] = self.res.reasons.get(why, 0) + 1
+            if self.world.held[arm] is not None or not pr.on_table_w(self.world, obj) \
+                    and not self._in_some_box(obj):
+                return False
+        return False
+
+    def _in_some_box(self, obj: str) -> bool:
+        w = self.world
+        return any(pr.in_box_w(w, obj, b) for b in BOX_KINDS if b in w.objects and b != obj)
+
+    def measured_grasp(self, arm: str) -> Array:
+        h = self.world.held[arm]
+        assert h is not None
+        return gm.pose_to_vec9(gm.inverse(h.X_EO))
+
+    def holds(self, arm: str, obj: str) -> bool:
+        h = self.world.held[arm]
+        return h is not None and h.obj == obj and not self.world.grip_check(arm)
+
+    # -- per skill
+    def run_pick(self, attempts: int) -> None:
+        w, key, obj = self.world, self.key, self.key.obj
+        kind = w.kinds[obj]
+        for _ in range(attempts):
+            arm = layout(w, key, self.rng)
+            pre = {"pre_obj": obj_B(w, arm, obj), "pre_ee": ee_B(w, arm)}
+            X_OG = propose_grasp(kind, self.rng)
+            o = Pick.execute(w, arm, obj, X_OG)
+            self.count(o)
+            if o.ok:
+                self.record(arm, pre | {"action": gm.pose_to_vec9(X_OG),
+                                        "effect_obj": obj_B(w, arm, obj),
+                                        "effect_ee": ee_B(w, arm)}, self.measured_grasp(arm))
+
+    def _grasp_sampler(self, kind: str) -> Callable[[], Array]:
+        return lambda: propose_grasp(kind, self.rng)
+
+    def run_move(self, attempts: int) -> None:
+        w, key, obj = self.world, self.key, self.key.obj
+        arm, moves = "left", 0
+        done = 0
+        while done < attempts:
+            if not self.holds(arm, obj) or moves >= MOVES_PER_GRASP:
+                arm = layout(w, key, self.rng)
+                moves = 0
+                if not self.setup_pick(arm, obj, self._grasp_sampler(w.kinds[obj])):
+                    done += 1  # a scene where no grasp worked still uses up the budget
+                    continue
+            pre = {"pre_obj": obj_B(w, arm, obj), "pre_ee": ee_B(w, arm)}
+            X_BE = Move.propose(self.rng)
+            o = Move.execute(w, arm, X_BE)
+            self.count(o)
+            done += 1
+            if o.ok:
+                moves += 1
+                self.record(arm, pre | {"action": gm.pose_to_vec9(X_BE),
+                                        "effect_obj": obj_B(w, arm, obj),
+                                        "effect_ee": ee_B(w, arm)}, self.measured_grasp(arm))
+
+    def run_place(self, attempts: int) -> None:
+        w, key, obj = self.world, self.key, self.key.obj
+        target = key.target or "table"
+        arm = "left"
+        done = 0
+        while done < attempts:
+            if not self.holds(arm, obj):
+                arm = layout(w, key, self.rng)
+                if not self.setup_pick(arm, obj, self._grasp_sampler(w.kinds[obj])):
+                    done += 1
+                    continue
+            pre = {"pre_obj": obj_B(w, arm, obj), "pre_ee": ee_B(w, arm),
+                   "pre_target": target_B(w, arm, target)}
+            X_TO = propose_place(w, arm, obj, target, self.rng)
+            o = Place.execute(w, arm, obj, target, X_TO)
+            self.count(o)
+            done += 1
+            if o.ok:
+                self.record(arm, pre | {"action": gm.pose_to_vec9(X_TO),
+                                        "effect_obj": obj_B(w, arm, obj),
+                                        "effect_ee": ee_B(w, arm)})
+
+    def run_hook(self, attempts: int) -> None:
+        w, key, obj = self.world, self.key, self.key.obj
+        tool = key.tool or "hook"
+        skill = Push if key.skill == "push" else Pull
+        arm = "left"
+        done = 0
+        while done < attempts:
+            if not self.holds(arm, tool):
+                arm = layout(w, key, self.rng)
+                if not self.setup_pick(arm, tool, lambda: hook_grasp(self.rng)):
+                    done += 1
+                    continue
+            else:  # a new spot for the object, away from the hook
+                hook_xy = gm.position(w.object_pose(tool))[:2]
+                placed = [(hook_xy, _radius(tool))]
+                xy = _free_spot(self.rng, obj, placed,
+                                in_base(w, arm, (0.4, -0.35), (0.7, 0.35), self.rng))
+                if xy is not None:
+                    teleport(w, {obj: on_table(obj, *xy, yaw=self.rng.uniform(-np.pi, np.pi))})
+                    w.settle(30)
+            pre = {"pre_tool": obj_B(w, arm, tool), "pre_obj": obj_B(w, arm, obj),
+                   "pre_ee": ee_B(w, arm)}
+            X_BO = gm.inverse(w.X_WB[arm]) @ w.object_pose(obj)
+            params = propose_hook(X_BO[:3, 3], skill.direction, self.rng)
+            o = skill.execute(w, arm, tool, obj, params)
+            self.count(o)
+            done += 1
+            if o.ok:
+                self.record(arm, pre | {"action": params,
+                                        "effect_tool": obj_B(w, arm, tool),
+                                        "effect_obj": obj_B(w, arm, obj),
+                                        "effect_ee": ee_B(w, arm)})
+
+
+def run_chunk(key: ModelKey, chunk: int, seed: int, attempts: int) -> ChunkResult:
+    """Execute ``attempts`` proposals of ``key``'s skill; keep the successful transitions."""
+    if not key.collected:
+        raise ValueError(f"{key.name} is derived from other models' data, not collected")
+    t0 = time.perf_counter()
+    c = _Chunk(key, chunk, seed)
+    try:
+        run = {"pick": c.run_pick, "move": c.run_move, "place": c.run_place,
+               "push": c.run_hook, "pull": c.run_hook}[key.skill]
+        run(attempts)
+    finally:
+        c.world.close()
+    c.res.seconds = time.perf_counter() - t0
+    return c.res
+
+
+def status_names() -> tuple[str, ...]:
+    return tuple(s.value for s in Status)

@@ -1,0 +1,224 @@
+"""``gfc eval-skills``: each skill model's own samples, executed from fresh scenes.
+
+For every model of the library and every trial: a fresh random scene (the collection's scene
+generator, with seeds no collection chunk uses) and the skill's setup (what the skill needs to
+hold: a Pick for Move / Place, the hook for Push / Pull, the other arm holding the object at a
+hand-over pose for ReGrasp); then the model's pre-condition nodes are fixed to the observed
+values and its action (and effects) sampled by the GFC sampler on a one-factor graph; the
+action is executed in the simulator and its outcome recorded. Trials whose setup fails are
+counted apart (``setup_failed``) and not as trials of the model.
+
+ReGrasp's model does not see the giving gripper (S5 builds it from Pick and Move data); as the
+planner does with its hand-over spatial factor, the first of the candidates whose grasp is at
+least ``REGRASP_CLEARANCE`` from the giving gripper is executed (no simulator call).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from gfc import geometry as gm
+from gfc.data.episodes import _Chunk, hook_grasp, layout, on_table, teleport
+from gfc.data.library import LibraryEntry, SkillLibrary
+from gfc.data.models import ModelKey
+from gfc.geometry import Array
+from gfc.skills.base import SkillOutcome
+from gfc.skills.move import Move
+from gfc.skills.pick import Pick
+from gfc.skills.place import Place
+from gfc.skills.push_pull import Pull, Push
+from gfc.skills.regrasp import ReGrasp
+
+REGRASP_CLEARANCE = 0.09
+EVAL_SEED_OFFSET = 1_000_003
+
+
+@dataclass
+class ModelResult:
+    name: str
+    skill: str
+    object: str
+    target: str | None
+    trials: int = 0
+    success: int = 0
+    type1: int = 0
+    type2: int = 0
+    type3: int = 0
+    setup_failed: int = 0
+    arms: dict[str, int] = field(default_factory=lambda: {"left": 0, "right": 0})
+    reasons: dict[str, int] = field(default_factory=dict)
+    sample_seconds: float = 0.0
+
+    def add(self, arm: str, o: SkillOutcome) -> None:
+        self.trials += 1
+        self.arms[arm] += 1
+        setattr(self, o.status.value, getattr(self, o.status.value) + 1)
+        if not o.ok:
+            why = f"{o.status.value}: {o.reason.split('(')[0].strip()[:60]}"
+            self.reasons[why] = self.reasons.get(why, 0) + 1
+
+    def row(self) -> dict[str, Any]:
+        arm = "both" if all(self.arms.values()) else max(self.arms, key=self.arms.__getitem__)
+        return {"skill": self.skill, "object": self.object, "target": self.target,
+                "model": self.name, "arm": arm, "arms": self.arms, "trials": self.trials,
+                "success": self.success / self.trials if self.trials else 0.0,
+                "successes": self.success, "type1": self.type1, "type2": self.type2,
+                "type3": self.type3, "setup_failed": self.setup_failed,
+                "reasons": dict(sorted(self.reasons.items(), key=lambda kv: -kv[1])),
+                "sample_seconds": round(self.sample_seconds, 3)}
+
+
+def condition_and_sample(model: Any, entry: LibraryEntry, observed: dict[str, Array], n: int,
+                         *, sampler: str, steps: int, seed: int,
+                         options: dict[str, Any]) -> dict[str, np.ndarray]:
+    """Sample a model's free nodes given its observed pre-condition nodes (one-factor graph)."""
+    from gfc.compose import sample_plan
+    from gfc.graph import FactorGraph, Node, TemporalFactor
+
+    names, dims = entry.node_names, entry.node_dims
+    roles = tuple(nd["role"] for nd in entry.signature["nodes"])
+    nodes = {nm: Node(nm, d, observed=np.asarray(observed[nm], dtype=float)
+                      if nm in observed else None) for nm, d in zip(names, dims, strict=True)}
+    graph = FactorGraph(nodes, [TemporalFactor(entry.name, names, model, roles)])
+    res = sample_plan(graph, n, steps=steps, sampler=sampler, seed=seed, **options)
+    return {k: np.asarray(v) for k, v in res.samples.items()}
+
+
+def _handover(c: _Chunk, giver: str, obj: str) -> bool:
+    """The giver arm holds ``obj`` over the strip both arms reach (Move proposals there)."""
+    w = c.world
+    for _ in range(8):
+        p_W = c.rng.uniform((0.35, -0.12, 0.22), (0.6, 0.12, 0.4))
+        X = Move.propose(c.rng)
+        X_WE = gm.make(p_W, X[:3, :3])
+        if Move.execute(w, giver, gm.inverse(w.X_WB[giver]) @ X_WE).ok:
+            return True
+        if not c.holds(giver, obj):
+            return False
+    return False
+
+
+def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: int, *,
+                   sampler: str = "sde", steps: int = 50, candidates: int = 8,
+                   options: dict[str, Any] | None = None, bar: tqdm | None = None) -> ModelResult:
+    key: ModelKey = entry.key
+    model = lib.model(entry.skill, entry.object, entry.target)
+    out = ModelResult(entry.name, entry.skill, entry.object, entry.target)
+    base = seed * 7919 + EVAL_SEED_OFFSET + zlib.crc32(entry.name.encode())
+    build_key = ModelKey("pick", key.obj) if key.skill == "regrasp" else key
+    c = _Chunk(build_key, -1, base)
+    w, obj = c.world, key.obj
+    try:
+        for t in range(trials):
+            c.rng = np.random.default_rng([base, t])
+            arm = layout(w, build_key, c.rng)
+            observed: dict[str, Array] = {}
+            ok = True
+            if key.skill in ("move", "place"):
+                ok = c.setup_pick(arm, obj, c._grasp_sampler(w.kinds[obj]))
+            elif key.skill in ("push", "pull"):
+                tool = key.tool or "hook"
+                ok = c.setup_pick(arm, tool, lambda: hook_grasp(c.rng))
+                if ok:
+                    from gfc.data.episodes import _free_spot, _radius, in_base
+
+                    placed = [(gm.position(w.object_pose(tool))[:2], _radius(tool))]
+                    xy = _free_spot(c.rng, obj, placed,
+                                    in_base(w, arm, (0.4, -0.35), (0.7, 0.35), c.rng))
+                    if xy is not None:
+                        teleport(w, {obj: on_table(obj, *xy, yaw=c.rng.uniform(-np.pi, np.pi))})
+                        w.settle(30)
+            elif key.skill == "regrasp":
+                giver = arm
+                ok = c.setup_pick(giver, obj, c._grasp_sampler(w.kinds[obj])) and \
+                    _handover(c, giver, obj)
+                arm = w.other(giver)
+            if not ok:
+                out.setup_failed += 1
+                if bar is not None:
+                    bar.update(1)
+                continue
+            from gfc.data.episodes import ee_B, obj_B, target_B
+
+            for nm in entry.node_names:
+                if not nm.startswith("pre_"):
+                    continue
+                role = nm[4:]
+                if role == "obj":
+                    observed[nm] = obj_B(w, arm, obj)
+                elif role == "ee":
+                    observed[nm] = ee_B(w, arm)
+                elif role == "tool":
+                    observed[nm] = obj_B(w, arm, key.tool or "hook")
+                elif role == "target":
+                    observed[nm] = target_B(w, arm, key.target or "table")
+            n = candidates if key.skill == "regrasp" else 1
+            t0 = time.perf_counter()
+            smp = condition_and_sample(model, entry, observed, n, sampler=sampler, steps=steps,
+                                       seed=int(base + t), options=options or {})
+            out.sample_seconds += time.perf_counter() - t0
+            a = smp["action"]
+            pick_i = 0
+            if key.skill == "regrasp":
+                X_WO = w.object_pose(obj)
+                giver_p = gm.position(w.ee_pose(w.other(arm)))
+                for i in range(n):
+                    p = gm.position(X_WO @ gm.vec9_to_pose(a[i]))
+                    if np.linalg.norm(p - giver_p) >= REGRASP_CLEARANCE:
+                        pick_i = i
+                        break
+            act = a[pick_i]
+            if key.skill == "pick":
+                o = Pick.execute(w, arm, obj, gm.vec9_to_pose(act))
+            elif key.skill == "move":
+                o = Move.execute(w, arm, gm.vec9_to_pose(act))
+            elif key.skill == "place":
+                o = Place.execute(w, arm, obj, key.target or "table", gm.vec9_to_pose(act))
+            elif key.skill == "regrasp":
+                o = ReGrasp.execute(w, arm, obj, gm.vec9_to_pose(act))
+            else:
+                skill = Push if key.skill == "push" else Pull
+                o = skill.execute(w, arm, key.tool or "hook", obj, np.asarray(act, dtype=float))
+            out.add(arm, o)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(f"{entry.name} {out.success}/{out.trials}")
+    finally:
+        w.close()
+    return out
+
+
+def eval_skills(lib: SkillLibrary, trials: int, seed: int, out_dir: str | Path, *,
+                models: list[str] | None = None, sampler: str = "sde", steps: int = 50,
+                options: dict[str, Any] | None = None, progress: bool = True) -> dict[str, Any]:
+    entries = [e for e in lib.entries if models is None or e.name in models]
+    bar = tqdm(total=trials * len(entries), desc="eval-skills", unit="trial",
+               disable=not progress, dynamic_ncols=True)
+    rows = []
+    t0 = time.perf_counter()
+    try:
+        for e in entries:
+            rows.append(evaluate_model(lib, e, trials, seed, sampler=sampler, steps=steps,
+                                       options=options, bar=bar).row())
+    finally:
+        bar.close()
+    succ = [r["success"] for r in rows]
+    report = {"trials": trials, "seed": seed, "sampler": sampler, "steps": steps,
+              "sampler_options": options or {}, "library": str(lib.root),
+              "mean_success": float(np.mean(succ)) if succ else 0.0,
+              "min_success": float(np.min(succ)) if succ else 0.0,
+              "seconds": round(time.perf_counter() - t0, 1), "skills": rows}
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    from gfc.data.store import atomic_write
+
+    atomic_write(out / "skills.json", (json.dumps(report, indent=1) + "\n").encode())
+    return report

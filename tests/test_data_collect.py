@@ -1,0 +1,155 @@
+"""Skill data collection: round trip through the shards, resume after a kill, ReGrasp rows."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gfc import geometry as gm
+from gfc.data.collect import CRASH_ENV, collect, regrasp_rows, training_matrix
+from gfc.data.episodes import chunk_seed, run_chunk
+from gfc.data.models import ModelKey, all_models, find_models, model_by_name
+from gfc.data.store import ModelStore
+from gfc.errors import GFCError
+
+KEY = model_by_name("pick_cube")
+ATTEMPTS = 3
+TARGET = 5
+
+
+def _collect(root: Path, **kw: object) -> dict:
+    return collect([KEY], root, seed=3, workers=2, target=TARGET, attempts=ATTEMPTS,
+                   progress=False, **kw)  # type: ignore[arg-type]
+
+
+def _dataset(root: Path) -> dict[str, np.ndarray]:
+    return ModelStore.open(root, KEY.name).load()
+
+
+@pytest.fixture(scope="module")
+def reference_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("ref")
+    _collect(root)
+    return root
+
+
+@pytest.fixture(scope="module")
+def reference(reference_root: Path) -> dict[str, np.ndarray]:
+    return _dataset(reference_root)
+
+
+def _same(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None:
+    assert sorted(a) == sorted(b)
+    for k in a:
+        np.testing.assert_allclose(a[k], b[k], atol=1e-9, err_msg=k)
+
+
+def test_catalogue_signatures():
+    names = [k.name for k in all_models()]
+    assert len(names) == len(set(names))
+    assert model_by_name("pick_hammer").node_names == (
+        "pre_obj", "pre_ee", "action", "effect_obj", "effect_ee")
+    assert model_by_name("place_hammer_hammer_box").node_names == (
+        "pre_obj", "pre_ee", "pre_target", "action", "effect_obj", "effect_ee")
+    assert model_by_name("regrasp_hammer").node_names == ("pre_obj", "action", "effect_ee")
+    push = model_by_name("push_cube")
+    assert push.node_dims == (9, 9, 9, 4, 9, 9, 9)
+    with pytest.raises(GFCError, match="unknown skill"):
+        find_models("juggle")
+    with pytest.raises(GFCError, match="no pick model for object"):
+        find_models("pick", "anvil")
+
+
+def test_collect_round_trip(tmp_path: Path, reference_root: Path,
+                            reference: dict[str, np.ndarray]):
+    st = ModelStore.open(tmp_path / "none", KEY.name)
+    assert st.successes() == 0
+    m = len(reference["arm"])
+    assert m >= TARGET
+    for n in KEY.node_names:
+        assert reference[f"node/{n}"].shape == (m, 9)
+    assert reference["grasp"].shape == (m, 9)
+    # poses are proper 9-vectors: rotation columns orthonormal
+    R = gm.vec9_to_pose(reference["node/pre_obj"])[:, :3, :3]
+    np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape),
+                               atol=1e-6)
+    x, prov = training_matrix(KEY, reference_root)
+    assert x.shape == (m, 45)
+    c = prov["sources"][0]["counts"]
+    assert c["attempts"] == c["success"] + c["type1"] + c["type2"] + c["type3"]
+    assert c["success"] == m
+
+
+def test_chunk_is_a_function_of_its_seed():
+    s = chunk_seed(3, KEY.name, 0)
+    assert s == chunk_seed(3, KEY.name, 0) != chunk_seed(3, KEY.name, 1)
+
+
+def test_worker_killed_resumes_without_loss_or_duplicates(tmp_path: Path,
+                                                          reference: dict[str, np.ndarray]):
+    marker = tmp_path / "crashed"
+    os.environ[CRASH_ENV] = f"{KEY.name}:1:{marker}"
+    try:
+        _collect(tmp_path / "data")
+    finally:
+        del os.environ[CRASH_ENV]
+    assert marker.exists()  # the worker of chunk 1 did die once
+    got = _dataset(tmp_path / "data")
+    _same(got, reference)
+    assert len(np.unique(got["chunk"])) == len(set(got["chunk"].tolist()))
+
+
+def test_process_killed_resumes_without_loss_or_duplicates(tmp_path: Path,
+                                                           reference: dict[str, np.ndarray]):
+    root = tmp_path / "data"
+    code = ("from gfc.data.collect import collect\n"
+            "from gfc.data.models import model_by_name\n"
+            "if __name__ == '__main__':\n"
+            f"    collect([model_by_name('{KEY.name}')], {str(root)!r}, seed=3, workers=1,\n"
+            f"            target=10**6, attempts={ATTEMPTS}, progress=False)\n")
+    script = tmp_path / "run.py"
+    script.write_text(code)
+    proc = subprocess.Popen([sys.executable, str(script)], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not list((root / KEY.name).glob("shard_*.npz")):
+            time.sleep(0.2)
+        assert list((root / KEY.name).glob("shard_*.npz")), "no shard written in 120 s"
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the whole collection, workers included
+        proc.wait()
+    partial = ModelStore.open(root, KEY.name)
+    assert len(partial.chunks) >= 1
+    _collect(root)  # resume
+    _same(_dataset(root), reference)
+
+
+def test_regrasp_rows_follow_s5():
+    rng = np.random.default_rng(0)
+    q1 = np.stack([gm.make(rng.normal(size=3) * 0.05, gm.rot_z(a) @ gm.rot_x(np.pi))
+                   for a in rng.uniform(-3, 3, 4)])
+    q2 = np.stack([gm.make((0.5, 0.1 * i, 0.3), gm.rot_z(0.3 * i)) for i in range(4)])
+    rows = regrasp_rows({"grasp": gm.pose_to_vec9(q1), "node/effect_ee": gm.pose_to_vec9(q2)})
+    assert rows.shape == (4, 27)
+    X_BO = gm.vec9_to_pose(rows[:, :9])
+    np.testing.assert_allclose(X_BO @ q1, q2, atol=1e-9)
+    np.testing.assert_allclose(rows[:, 9:18], gm.pose_to_vec9(q1), atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["move_cube", "place_cube_box", "pull_cube"])
+def test_every_collector_kind_runs(name: str):
+    key: ModelKey = model_by_name(name)
+    res = run_chunk(key, 0, chunk_seed(0, name, 0), 2)
+    c = res.counts
+    assert c["attempts"] == c["success"] + c["type1"] + c["type2"] + c["type3"]
+    arrays = res.arrays()
+    for n, d in zip(key.node_names, key.node_dims, strict=True):
+        assert arrays[f"node/{n}"].shape == (c["success"], d)
