@@ -28,8 +28,9 @@ class StubLibrary:
         key = (skill, obj, target)
         if key not in self.cache:
             sp = skill_spec(skill)
-            dims = [9] * len(sp.pre) + [sp.params.dim] + [9] * len(sp.effect)
-            roles = ["pre"] * len(sp.pre) + ["action"] + ["effect"] * len(sp.effect)
+            pre, eff = sp.learned_pre, sp.learned_effect
+            dims = [9] * len(pre) + [sp.params.dim] + [9] * len(eff)
+            roles = ["pre"] * len(pre) + ["action"] + ["effect"] * len(eff)
             self.cache[key] = GaussianFactor(np.zeros(sum(dims)), np.eye(sum(dims)), dims, roles)
         return self.cache[key]
 

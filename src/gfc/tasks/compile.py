@@ -1,9 +1,10 @@
 """Compile a task spec and an initial scene into a spatial-temporal factor graph (DESIGN.md §2).
 
 No per-task code: the skeleton's skill calls become temporal factors (each skill's node roles
-come from its one declaration, ``SkillSpec.pre`` / ``effect``), the skills add their own spatial
-factors (grippers apart at a hand-over, a placement inside its box, a rigid two-arm carry, the
-pre-conditions of Strike and Pour), and the spec's constraints and goal add the rest.
+come from its one declaration, ``SkillSpec.learned_pre`` / ``learned_effect``), the skills add
+their own spatial factors (grippers apart at a hand-over, a placement inside its box, a rigid
+two-arm carry, the pre-conditions of Strike and Pour), and the spec's constraints and goal add
+the rest. Models are looked up by (skill, object kind, target kind).
 
 Nodes live in the world frame W (poses as 9-vectors, gfc.geometry.pose_to_vec9). Each skill
 model sees its nodes in the acting arm's base frame B: the factor's FrameMap is the
@@ -21,7 +22,7 @@ import numpy as np
 from gfc import geometry as gm
 from gfc.compose.analytic import QuadraticEnergy
 from gfc.compose.spatial import InRegion, MinDistance, PointOffset, SameRelativePose, YawUpright
-from gfc.errors import SpecError
+from gfc.errors import GFCError, SpecError
 from gfc.graph.core import FactorGraph, FrameMap, Node, SpatialFactor, TemporalFactor
 from gfc.sim.objects import KINDS
 from gfc.sim.scene import SceneSpec
@@ -216,12 +217,14 @@ class _Builder:
             if not spec.learned:
                 step_bindings.append(StepBinding(c, None, None, {}))
                 continue
-            obj = c.args.get("obj")
-            target = c.args.get("target")
-            model = self.library.model(c.skill, obj if c.skill not in ("push", "pull")
-                                       else c.args["obj"], target)
+            obj, target = c.args.get("obj"), c.args.get("target")
+            try:   # one model per (skill, object kind, target kind)
+                model = self.library.model(c.skill, self.kinds[str(obj)],
+                                           self.kinds[target] if target else None)
+            except GFCError as exc:
+                raise self.error(c, str(exc)) from None
             nodes, kinds, roles, bind = [], [], [], {}
-            for role in spec.pre:
+            for role in spec.learned_pre:
                 n = before[self.role_key(c, role)]
                 nodes.append(n), kinds.append("world_pose"), roles.append("pre")
                 bind[f"pre_{role}"] = n
@@ -232,7 +235,9 @@ class _Builder:
             af = ACTION_FRAME[c.skill]
             kinds.append("world_pose" if af == "world" else
                          "own_pose" if spec.params.kind == "pose" else f"vec:{adim}")
-            for role in spec.effect:
+            # the effects the model predicts get new nodes; an effect it does not model (the
+            # giver's gripper backing off after a hand-over) keeps its last node
+            for role in spec.learned_effect:
                 key = self.role_key(c, role)
                 if key in produced:        # two arms carrying one object: own copy + equality
                     n = self._new_version(key, suffix=f"|{c.arm}")
