@@ -207,10 +207,12 @@ def _roles(ts: TemporalSpec, model: Any, nodes: dict[str, Node], produced: set[s
 
 def _load_learned(ckpt: str, base: Path, cache: dict[Path, Any], doc: LocatedYAML,
                   path: tuple[str | int, ...], entry: str) -> Any:
+    from gfc.diffusion.checkpoint import checkpoint_paths
+
     p = Path(ckpt)
     if not p.is_absolute():
         p = base / p
-    p = p.resolve()
+    p = checkpoint_paths(p.resolve())[1]     # CKPT, CKPT.json, CKPT.safetensors: one model
     if p not in cache:
         try:
             from gfc.diffusion import load_learned_factor
