@@ -112,6 +112,22 @@ class SameRelativePose(_PoseEnergy):
         return _unit_sq(p1 - p2) + self.rot_weight * ((R1 - R2) ** 2).sum((-1, -2)) / 8.0
 
 
+class RelativeIs(_PoseEnergy):
+    """T(A, B) = G for a third pose node G: e.g. a held object and the gripper's target keep
+    the grasp X_OG the pick chose (nodes: object, gripper, grasp)."""
+
+    n_nodes = 3
+
+    def __init__(self, rot_weight: float = 1.0) -> None:
+        super().__init__()
+        self.rot_weight = rot_weight
+
+    def energy(self, x: torch.Tensor) -> torch.Tensor:
+        (pa, Ra), (pb, Rb), (pg, Rg) = self.poses(x)
+        p, R = SameRelativePose._rel(pa, Ra, pb, Rb)
+        return _unit_sq(p - pg) + self.rot_weight * ((R - Rg) ** 2).sum((-1, -2)) / 8.0
+
+
 class InRegion(_PoseEnergy):
     """The object's position inside an axis-aligned box [lo, hi] (world frame, metres):
     squared distance to the region, zero inside."""

@@ -21,7 +21,14 @@ import numpy as np
 
 from gfc import geometry as gm
 from gfc.compose.analytic import QuadraticEnergy
-from gfc.compose.spatial import InRegion, MinDistance, PointOffset, SameRelativePose, YawUpright
+from gfc.compose.spatial import (
+    InRegion,
+    MinDistance,
+    PointOffset,
+    RelativeIs,
+    SameRelativePose,
+    YawUpright,
+)
 from gfc.errors import GFCError, SpecError
 from gfc.graph.core import FactorGraph, FrameMap, Node, SpatialFactor, TemporalFactor
 from gfc.sim.objects import KINDS
@@ -123,6 +130,7 @@ class _Builder:
         self.cur: dict[str, str] = {}
         self.count: dict[str, int] = {}
         self.holding: dict[str, str | None] = {a: None for a in scene.arm_bases}
+        self.grasp: dict[str, str | None] = {a: None for a in scene.arm_bases}  # X_OG node
         X_BE0 = home_X_BE()
         self._observe("table", np.eye(4))
         for o in scene.objects:
@@ -260,27 +268,32 @@ class _Builder:
             step_bindings.append(StepBinding(c, name, action, bind))
         for c, b in zip(calls, step_bindings, strict=True):
             self.skill_constraints(c, b, before)
-        self.update_holding(calls)
+        self.update_holding(calls, step_bindings)
         if len(calls) == 2 and all(c.skill == "move" for c in calls) and \
                 calls[0].args["obj"] == calls[1].args["obj"]:
-            l_, r_ = (f"ee({a})" for a in ("left", "right"))
+            # both grippers on one rigid object: their move targets keep the transform of the
+            # two grasps, X_OG_L⁻¹ X_OG_R (the pick actions, exactly what was executed)
+            acts = {b.call.arm: b.action for b in step_bindings}
+            gl, gr = self.grasp["left"], self.grasp["right"]
+            assert gl is not None and gr is not None and None not in acts.values()
             self.graph.spatial.append(SpatialFactor(
                 f"rigid carry {calls[0].args['obj']} @{calls[0].step}",
-                (before[l_], before[r_], self.cur[l_], self.cur[r_]), SameRelativePose(),
+                (gl, gr, str(acts["left"]), str(acts["right"])), SameRelativePose(),
                 EQUAL_WEIGHT))
         self.bindings.append(step_bindings)
         self.versions.append(dict(self.cur))
 
-    def update_holding(self, calls: list[SkillCall]) -> None:
-        for c in calls:
+    def update_holding(self, calls: list[SkillCall], bindings: list[StepBinding]) -> None:
+        for c, b in zip(calls, bindings, strict=True):
             obj = c.args.get("obj")
             if c.skill == "pick":
-                self.holding[c.arm] = obj
+                self.holding[c.arm], self.grasp[c.arm] = obj, b.action
             elif c.skill == "place":
-                self.holding[c.arm] = None
+                self.holding[c.arm] = self.grasp[c.arm] = None
             elif c.skill == "regrasp":
-                self.holding["right" if c.arm == "left" else "left"] = None
-                self.holding[c.arm] = obj
+                other = "right" if c.arm == "left" else "left"
+                self.holding[other] = self.grasp[other] = None
+                self.holding[c.arm], self.grasp[c.arm] = obj, b.action
             elif c.skill == "strike":            # the struck nail is let go (Strike's effect)
                 for arm, held in self.holding.items():
                     if held == c.args["obj"]:
@@ -288,6 +301,12 @@ class _Builder:
 
     def skill_constraints(self, c: SkillCall, b: StepBinding, before: dict[str, str]) -> None:
         """The spatial factors a skill brings with it."""
+        if c.skill == "move" and b.action and self.grasp.get(c.arm) and "effect_obj" in b.nodes:
+            # the carried object stays in the grasp the pick chose: T(object, target) = X_OG
+            self.graph.spatial.append(SpatialFactor(
+                f"held {c.args['obj']} ({c.arm}) @{c.step}",
+                (b.nodes["effect_obj"], b.action, str(self.grasp[c.arm])), RelativeIs(),
+                EQUAL_WEIGHT))
         if c.skill == "regrasp":
             other = "right" if c.arm == "left" else "left"
             self.graph.spatial.append(SpatialFactor(
