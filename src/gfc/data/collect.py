@@ -127,7 +127,10 @@ def collect(keys: list[ModelKey], root: str | Path, *, seed: int = 0, workers: i
             progressed = True
             while len(in_flight) < workers + 1 and progressed:
                 progressed = False
-                for p in sorted(plans, key=lambda q: len(flying[q.key.name])):
+                def busy(q: Plan) -> tuple[int, int]:
+                    return len(flying[q.key.name]), len(q.store.chunks)
+
+                for p in sorted(plans, key=busy):
                     if len(in_flight) >= workers + 1:
                         break
                     i = p.needed(flying[p.key.name])

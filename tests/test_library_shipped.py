@@ -1,0 +1,73 @@
+"""The shipped skill library: it loads, matches the catalogue, every model samples."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gfc.cli import main
+from gfc.data.library import LIBRARY_DIR, load_library
+from gfc.data.models import model_by_name
+from gfc.diffusion import sample_model
+
+
+@pytest.fixture(scope="module")
+def lib():
+    return load_library()
+
+
+def test_manifest_and_signatures(lib):
+    assert lib.entries, "the shipped library is empty"
+    for e in lib.entries:
+        key = model_by_name(e.name)
+        assert e.node_names == key.node_names
+        assert e.node_dims == key.node_dims
+        assert (e.skill, e.object, e.target) == (key.skill, key.obj, key.target)
+        assert e.dataset_size >= 2 and len(e.data_sha256) > 0
+        assert (LIBRARY_DIR / f"{e.checkpoint}.safetensors").is_file()
+    assert lib.size_bytes() < 12e6
+
+
+def test_every_model_loads_once_and_samples(lib):
+    for e in lib.entries:
+        m = lib.model(e.skill, e.object, e.target)
+        assert m is lib.model(e.skill, e.object, e.target)  # cached: one object per model
+        x = sample_model(m, 4, steps=8, seed=1).numpy()
+        assert x.shape == (4, sum(e.node_dims)) and np.all(np.isfinite(x))
+
+
+def test_unknown_model_is_a_clear_error(lib):
+    from gfc.errors import GFCError
+
+    with pytest.raises(GFCError, match="no model for pick"):
+        lib.entry("pick", "anvil")
+
+
+def test_gfc_skills_lists_the_library(capsys):
+    assert main(["skills"]) == 0
+    out = capsys.readouterr().out
+    assert "pick_hammer" in out and "MB" in out
+    assert main(["skills", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert {r["name"] for r in rows} >= {"pick_hammer", "move_hammer"}
+
+
+def test_gfc_collect_unknown_skill_is_one_line(capsys):
+    assert main(["collect", "juggle"]) == 2
+    assert "unknown skill" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_eval_skills_writes_skills_json(tmp_path: Path):
+    assert main(["eval-skills", "--trials", "2", "--models", "pick_cube", "move_cube",
+                 "--out", str(tmp_path)]) == 0
+    rep = json.loads((tmp_path / "skills.json").read_text())
+    rows = {r["model"]: r for r in rep["skills"]}
+    assert set(rows) == {"pick_cube", "move_cube"}
+    for r in rows.values():
+        assert r["trials"] + r["setup_failed"] == 2
+        assert r["successes"] + r["type1"] + r["type2"] + r["type3"] == r["trials"]
+        assert {"skill", "object", "arm", "trials", "success"} <= set(r)
