@@ -51,7 +51,7 @@ POSE_DIM = 9
 #: "own": expressed in its own frame (object / target / base), never mapped)
 ACTION_FRAME = {"pick": "own", "regrasp": "own", "place": "own", "move": "world",
                 "push": "own", "pull": "own"}
-HANDOVER_APART = 0.10     # m between the two grippers on a handed-over object
+HANDOVER_APART = 0.15     # m between the two grippers at a hand-over (hands: 0.2 m wide)
 EQUAL_WEIGHT = 2000.0     # weight of the equality between two arms' copies of a carried object
 
 

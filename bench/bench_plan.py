@@ -1,0 +1,54 @@
+"""Sampling time of 10 candidate plans for every task with the shipped skill library
+(the paper: 2.6 s for Pour Cup, 6 s for Hammer Nail on an RTX A6000).
+
+Run: .venv/bin/python bench/bench_plan.py [--repeats 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+
+import torch
+
+from gfc.compose import sample_plan
+from gfc.data.library import load_library
+from gfc.errors import GFCError
+from gfc.sim.scene import make_task_scene
+from gfc.tasks import task_names, task_path
+from gfc.tasks.compile import compile_task
+from gfc.tasks.spec import load_task
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--candidates", type=int, default=10)
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    library = load_library()
+    print(f"{args.candidates} candidates, 50 steps, {args.threads} thread(s); median of "
+          f"{args.repeats} (sampler wall time, models loaded, graph compiled)")
+    print(f"{'task':16s} {'skills':>6s} {'models':>6s} {'free dims':>9s} "
+          f"{'ode s':>7s} {'sde s':>7s} {'mcmc(200) s':>11s}")
+    for name in task_names():
+        task = load_task(task_path(name))
+        try:
+            ct = compile_task(task, make_task_scene(task.scene, 0), library)
+        except GFCError as exc:
+            print(f"{name:16s} {task.horizon:6d}  skipped: {exc}")
+            continue
+        layout = ct.graph.compile()
+        times = {}
+        for sampler, opts in (("ode", {}), ("sde", {}), ("mcmc", {"final_steps": 200})):
+            sample_plan(layout, args.candidates, sampler=sampler, seed=0, **opts)   # warm-up
+            ts = [sample_plan(layout, args.candidates, sampler=sampler, seed=r, **opts).seconds
+                  for r in range(args.repeats)]
+            times[sampler] = statistics.median(ts)
+        print(f"{name:16s} {task.horizon:6d} {len(layout.groups):6d} {layout.free_dim:9d} "
+              f"{times['ode']:7.3f} {times['sde']:7.3f} {times['mcmc']:11.3f}")
+
+
+if __name__ == "__main__":
+    main()
