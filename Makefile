@@ -15,8 +15,10 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/pip install --quiet -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
 
+# The main job: plan Hammer Nail with the shipped skill library, print the ranked candidates,
+# execute them best first (up to 5) and write the key frames of each execution.
 demo: $(STAMP)
-	$(BIN)/gfc demo
+	$(BIN)/gfc plan hammer_nail --seed 0 --execute --render out/demo/frames --out out/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
