@@ -148,3 +148,21 @@ def test_nan_in_sampling_is_a_clear_error() -> None:
     graph.temporal[1] = type(f)(f.name, f.nodes, NaNModel(f.model), f.roles)
     with pytest.raises(SamplingError, match=r"NaN/inf values in node\(s\) .*s1 \(10 of 10"):
         sample_plan(graph, 10, sampler="sde", seed=0)
+
+
+def test_denoise_moves_samples_to_the_tweedie_estimate() -> None:
+    """With denoise, a single Gaussian factor's samples end at x + σ_min² ∇log p_σmin(x)."""
+    graph = load_graph(STRUCTURES["chain2"]())
+    a = sample_plan(graph, 200, sampler="sde", seed=1)
+    b = sample_plan(graph, 200, sampler="sde", seed=1, denoise=True)
+    layout = a.layout
+    x = torch.zeros(200, layout.free_dim, dtype=layout.dtype)
+    for n, s in layout.free_slices().items():
+        x[:, s] = torch.as_tensor(a.samples[n])
+    s_min = DEFAULT_SCHEDULE.sigma_min
+    field = ComposedField(layout, obs_noise=torch.zeros(200, int(layout.obs_idx.numel())))
+    expect = (x + s_min**2 * field(x, s_min)).numpy()
+    got = np.concatenate([b.samples[n] for n in layout.free_slices()], axis=1)
+    # the observed noise draw differs from zero by σ_min·ε, a second-order effect here
+    np.testing.assert_allclose(got, expect, atol=2e-4)
+    assert not np.allclose(got, x.numpy(), atol=1e-6)

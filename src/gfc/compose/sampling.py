@@ -28,8 +28,14 @@ class SampleResult:
 def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler: str = "mcmc",
                 seed: int = 0, schedule: NoiseSchedule = DEFAULT_SCHEDULE, compensate: bool = True,
                 progress: bool = False, dtype: torch.dtype = torch.float32,
-                **sampler_options: Any) -> SampleResult:
-    """Draw ``n`` candidate plans. Same seed, same samples."""
+                denoise: bool = False, **sampler_options: Any) -> SampleResult:
+    """Draw ``n`` candidate plans. Same seed, same samples.
+
+    The samplers stop at σ_min, so samples carry noise of that level (σ_min = 0.01 is 5 mm in
+    positions). ``denoise`` adds one last step to σ = 0 with the composed score
+    (x + σ_min² ∇log p, Tweedie's estimate): what a plan to be executed wants. Off by default,
+    so that samples follow the composed law at σ_min.
+    """
     if sampler not in SAMPLERS:
         raise GFCError(f"unknown sampler {sampler!r} (choose from {', '.join(SAMPLERS)})")
     if n < 1:
@@ -49,6 +55,9 @@ def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler
     with torch.no_grad():  # not inference_mode: spatial factors take autograd gradients
         x = SAMPLERS[sampler](field, x, sigmas, generator=gen, progress=bar.update,
                               **sampler_options)
+        if denoise:
+            s_min = float(sigmas[-1])
+            x = x + s_min**2 * field(x, s_min)
     seconds = time.perf_counter() - t0
     bar.close()
     samples = layout.split(x)

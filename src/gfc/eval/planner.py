@@ -78,7 +78,7 @@ class GFCPlanner:
         compiled = compile_task(task, scene, self.library)
         layout = compiled.graph.compile()
         res = sample_plan(layout, self.candidates, steps=self.steps, sampler=self.sampler,
-                          seed=seed, **self.options)
+                          seed=seed, denoise=True, **self.options)
         energy = goal_energies(layout, res)
         order = np.argsort(energy, kind="stable")
         cands = [Candidate(r, int(i), float(energy[i]),
