@@ -155,3 +155,39 @@ def test_hand_set_parameters_execute_hammer_place() -> None:
     sample[actions["pick"]] = gm.pose_to_vec9(gm.make((0.0, 0.0, 0.5)) @ HAMMER_NEAR_HEAD)
     ex = execute_plan(ct, sample)
     assert len(ex.steps) == 1 and ex.steps[0].status != "success" and not ex.success
+
+
+def test_polish_makes_rigid_constraints_exact() -> None:
+    """After sampling with the shipped library, the planner's projection satisfies the
+    rigid-body factors (the pot carried by both arms keeps the transform of its two grasps)."""
+    import torch
+
+    from gfc.compose.sampling import polish
+    from gfc.compose.field import ComposedField
+
+    from gfc.data.library import load_library
+
+    task = load_task(task_path("pot_reorient"))
+    ct = compile_task(task, make_task_scene("pot_reorient", 0), load_library())
+    layout = ct.graph.compile()
+    res = sample_plan(layout, 6, sampler="sde", seed=0, denoise=True)
+
+    def energies(samples: dict) -> dict[str, np.ndarray]:
+        x = torch.zeros(6, layout.free_dim, dtype=layout.dtype)
+        for n, s in layout.free_slices().items():
+            x[:, s] = torch.as_tensor(samples[n])
+        xf = ComposedField(layout).full(x, 0.0)
+        return {t.name: t.energy.energy(xf[:, t.idx]).numpy() for t in layout.spatial}
+
+    before = energies(res.samples)
+    polished = polish(layout, res.samples)
+    after = energies(polished)
+    rigid = [n for n in after if n.startswith(("rigid carry", "held", "same pot"))]
+    assert rigid
+    for n in rigid:
+        assert after[n].max() < 1e-6 < before[n].max(), n
+    # nodes no constraint touches do not move
+    touched = {n for t in ct.graph.spatial for n in t.nodes}
+    for n, a in polished.items():
+        if n not in touched:
+            np.testing.assert_array_equal(a, res.samples[n])

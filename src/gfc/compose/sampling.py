@@ -72,6 +72,35 @@ def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler
     return SampleResult(samples, seconds, field.evaluations, layout)
 
 
+def polish(layout: Layout, samples: dict[str, np.ndarray], *, steps: int = 300,
+           max_step: float = 0.005) -> dict[str, np.ndarray]:
+    """Gradient steps on the spatial (non-goal) energies alone, at full weight (σ = 0).
+
+    The sampler's annealing caps a spatial factor's weight at about 1/(n σ_min²), so rigid-body
+    facts (a grasp kept while carrying, two grippers on one object) end up only as exact as the
+    skill models let them be. A plan to be executed needs them exact, so the planner projects
+    its samples onto them: no simulator involved, and nothing moves where no constraint acts.
+    Each step moves a candidate by at most ``max_step`` (normalised units; 2.5 mm).
+    """
+    terms = [t for t in layout.spatial if not t.goal]
+    if not terms or steps <= 0:
+        return samples
+    free = layout.free_slices()
+    n = next(iter(samples.values())).shape[0]
+    x = torch.zeros(n, layout.free_dim, dtype=layout.dtype)
+    for name, sl in free.items():
+        x[:, sl] = torch.as_tensor(samples[name], dtype=layout.dtype)
+    field = ComposedField(layout)
+    eta = 0.05 / max(t.weight for t in terms)
+    with torch.no_grad():
+        for _ in range(steps):
+            xf = field.full(x, 0.0)
+            dx = eta * field.spatial_score(xf, 0.0, goals=False)[:, layout.free_idx]
+            norm = dx.norm(dim=-1, keepdim=True)
+            x = x + dx * (max_step / norm.clamp_min(max_step)).clamp(max=1.0)
+    return layout.split(x)
+
+
 def sample_graph(graph: FactorGraph, n: int, *, steps: int = 50, sampler: str = "mcmc",
                  seed: int = 0, **sampler_options: Any) -> dict[str, np.ndarray]:
     """``n`` samples of every sampled node: {node: (n, dim)}."""

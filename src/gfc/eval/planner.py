@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from gfc.compose.field import ComposedField
-from gfc.compose.sampling import SampleResult, sample_plan
+from gfc.compose.sampling import SampleResult, polish, sample_plan
 from gfc.errors import GFCError
 from gfc.graph.core import Layout
 from gfc.sim.scene import SceneSpec
@@ -66,11 +66,12 @@ class GFCPlanner:
     """Generative Factor Chaining: compose the skill factors, sample N plans, rank by goal."""
 
     def __init__(self, library: ModelLibrary, *, candidates: int = 10, steps: int = 50,
-                 sampler: str = "sde", **sampler_options: Any) -> None:
+                 sampler: str = "sde", polish_steps: int = 300, **sampler_options: Any) -> None:
         if candidates < 1:
             raise GFCError(f"candidates must be >= 1, got {candidates}")
         self.library, self.candidates, self.steps = library, candidates, steps
         self.sampler, self.options = sampler, sampler_options
+        self.polish_steps = polish_steps
         self.name = "gfc" if sampler == "sde" and not sampler_options else f"gfc-{sampler}"
 
     def plan(self, task: TaskSpec, scene: SceneSpec, seed: int) -> Plan:
@@ -79,10 +80,12 @@ class GFCPlanner:
         layout = compiled.graph.compile()
         res = sample_plan(layout, self.candidates, steps=self.steps, sampler=self.sampler,
                           seed=seed, denoise=True, **self.options)
+        res.samples = polish(layout, res.samples, steps=self.polish_steps)
         energy = goal_energies(layout, res)
         order = np.argsort(energy, kind="stable")
         cands = [Candidate(r, int(i), float(energy[i]),
                            {n: a[i] for n, a in res.samples.items()})
                  for r, i in enumerate(order)]
         return Plan(self.name, compiled, cands, res.seconds, time.perf_counter() - t0,
-                    {"sampler": self.sampler, "steps": self.steps, **self.options})
+                    {"sampler": self.sampler, "steps": self.steps, "polish_steps":
+                     self.polish_steps, **self.options})

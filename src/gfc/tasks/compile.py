@@ -52,7 +52,13 @@ POSE_DIM = 9
 ACTION_FRAME = {"pick": "own", "regrasp": "own", "place": "own", "move": "world",
                 "push": "own", "pull": "own"}
 HANDOVER_APART = 0.15     # m between the two grippers at a hand-over (hands: 0.2 m wide)
-EQUAL_WEIGHT = 2000.0     # weight of the equality between two arms' copies of a carried object
+#: weights of the spatial factors a skill brings. Rigid-body facts (a carried object stays in its
+#: grasp, two grippers on one object keep their transform, two arms' copies of one object agree)
+#: must beat the skill models' own pulls at σ_min (stiffness ~1/σ_min² = 1e4), so they are
+#: heavier; the annealing w / (1 + n w σ²) keeps every explicit step stable at any weight.
+RIGID_WEIGHT = 1e5
+CONSTRAINT_WEIGHT = 2000.0
+CW = CONSTRAINT_WEIGHT
 
 
 class ModelLibrary(Protocol):
@@ -251,7 +257,7 @@ class _Builder:
                     n = self._new_version(key, suffix=f"|{c.arm}")
                     self.graph.spatial.append(SpatialFactor(
                         f"same {key} ({c.arm}) @{c.step}", (produced[key], n),
-                        QuadraticEnergy(np.zeros(POSE_DIM), POSE_DIM), EQUAL_WEIGHT))
+                        QuadraticEnergy(np.zeros(POSE_DIM), POSE_DIM), RIGID_WEIGHT))
                 else:
                     n = self._new_version(key)
                     produced[key] = n
@@ -279,7 +285,7 @@ class _Builder:
             self.graph.spatial.append(SpatialFactor(
                 f"rigid carry {calls[0].args['obj']} @{calls[0].step}",
                 (gl, gr, str(acts["left"]), str(acts["right"])), SameRelativePose(),
-                EQUAL_WEIGHT))
+                RIGID_WEIGHT))
         self.bindings.append(step_bindings)
         self.versions.append(dict(self.cur))
 
@@ -306,27 +312,27 @@ class _Builder:
             self.graph.spatial.append(SpatialFactor(
                 f"held {c.args['obj']} ({c.arm}) @{c.step}",
                 (b.nodes["effect_obj"], b.action, str(self.grasp[c.arm])), RelativeIs(),
-                EQUAL_WEIGHT))
+                RIGID_WEIGHT))
         if c.skill == "regrasp":
             other = "right" if c.arm == "left" else "left"
             self.graph.spatial.append(SpatialFactor(
                 f"hand-over apart @{c.step}", (before[f"ee({other})"], b.nodes["effect_ee"]),
-                MinDistance(HANDOVER_APART, planar=False), EQUAL_WEIGHT))
+                MinDistance(HANDOVER_APART, planar=False), CONSTRAINT_WEIGHT))
         elif c.skill == "place" and self.kinds[c.args["target"]] in ("box", "hammer_box") \
                 and self.kinds[c.args["obj"]] != "lid":   # a lid on a box covers it
             lo, hi = box_region(self.scene, c.args["target"], self.kinds[c.args["obj"]])
             self.graph.spatial.append(SpatialFactor(
                 f"in {c.args['target']} @{c.step}", (b.nodes["effect_obj"],),
-                InRegion(lo, hi), EQUAL_WEIGHT))
+                InRegion(lo, hi), CONSTRAINT_WEIGHT))
         elif c.skill == "strike":
             self.add_energy(f"strike aligned @{c.step}", strike_aligned(),
-                            (self.cur[c.args["obj"]], self.cur[c.args["tool"]]), EQUAL_WEIGHT)
+                            (self.cur[c.args["obj"]], self.cur[c.args["tool"]]), CW)
             self.add_energy(f"nail over brick @{c.step}", nail_over_brick(),
-                            (self.cur[c.args["target"]], self.cur[c.args["obj"]]), EQUAL_WEIGHT)
+                            (self.cur[c.args["target"]], self.cur[c.args["obj"]]), CW)
         elif c.skill == "pour":
             self.add_energy(f"pour aligned @{c.step}",
                             pour_aligned(self.kinds[c.args["target"]], self.kinds[c.args["obj"]]),
-                            (self.cur[c.args["target"]], self.cur[c.args["obj"]]), EQUAL_WEIGHT)
+                            (self.cur[c.args["target"]], self.cur[c.args["obj"]]), CW)
 
     def add_energy(self, name: str, energy: Any, nodes: tuple[str, ...], weight: float,
                    goal: bool = False) -> None:
