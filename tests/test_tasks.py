@@ -162,9 +162,8 @@ def test_polish_makes_rigid_constraints_exact() -> None:
     rigid-body factors (the pot carried by both arms keeps the transform of its two grasps)."""
     import torch
 
-    from gfc.compose.sampling import polish
     from gfc.compose.field import ComposedField
-
+    from gfc.compose.sampling import polish
     from gfc.data.library import load_library
 
     task = load_task(task_path("pot_reorient"))
