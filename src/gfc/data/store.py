@@ -21,8 +21,6 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,26 +28,13 @@ from typing import Any
 import numpy as np
 
 from gfc.data.episodes import ChunkResult
+from gfc.diffusion.checkpoint import atomic_write_bytes
 
 SHARD = "shard_{:05d}.npz"
 MANIFEST = "manifest.json"
 
 
-def atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+atomic_write = atomic_write_bytes  # one implementation of atomic writes in the package
 
 
 def sha256(data: bytes) -> str:
