@@ -68,12 +68,13 @@ class ComposedField:
             out.index_add_(1, g.idx.reshape(-1), s.reshape(N, K * D))
         return out
 
-    def spatial_score(self, xf: torch.Tensor, sigma: float, *, goals: bool = True) -> torch.Tensor:
-        """Σ −w_eff ∇d over spatial (and goal) terms: closed-form gradients where an energy has
-        them, and ONE autograd pass for all the others together."""
+    def spatial_score(self, xf: torch.Tensor, sigma: float, *, goals: bool = True,
+                      terms: list[SpatialTerm] | None = None) -> torch.Tensor:
+        """Σ −w_eff ∇d over spatial (and goal) terms — all of the layout's, or ``terms`` —:
+        closed-form gradients where an energy has them, ONE autograd pass for the others."""
         out = torch.zeros_like(xf)
         auto = []
-        for term in self.layout.spatial:
+        for term in self.layout.spatial if terms is None else terms:
             if term.goal and not goals:
                 continue
             w = annealed_weight(term.weight, sigma, len(term.energy.node_dims))

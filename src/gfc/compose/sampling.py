@@ -73,16 +73,18 @@ def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler
 
 
 def polish(layout: Layout, samples: dict[str, np.ndarray], *, steps: int = 300,
-           max_step: float = 0.005) -> dict[str, np.ndarray]:
+           max_step: float = 0.005, min_weight: float = 0.0) -> dict[str, np.ndarray]:
     """Gradient steps on the spatial (non-goal) energies alone, at full weight (σ = 0).
 
     The sampler's annealing caps a spatial factor's weight at about 1/(n σ_min²), so rigid-body
     facts (a grasp kept while carrying, two grippers on one object) end up only as exact as the
     skill models let them be. A plan to be executed needs them exact, so the planner projects
     its samples onto them: no simulator involved, and nothing moves where no constraint acts.
-    Each step moves a candidate by at most ``max_step`` (normalised units; 2.5 mm).
+    Each step moves a candidate by at most ``max_step`` (normalised units; 2.5 mm). Only
+    factors of weight >= ``min_weight`` take part (the hard ones; soft preferences such as
+    clearances stay the sampler's business, weighed against the skill models).
     """
-    terms = [t for t in layout.spatial if not t.goal]
+    terms = [t for t in layout.spatial if not t.goal and t.weight >= min_weight]
     if not terms or steps <= 0:
         return samples
     free = layout.free_slices()
@@ -95,7 +97,7 @@ def polish(layout: Layout, samples: dict[str, np.ndarray], *, steps: int = 300,
     with torch.no_grad():
         for _ in range(steps):
             xf = field.full(x, 0.0)
-            dx = eta * field.spatial_score(xf, 0.0, goals=False)[:, layout.free_idx]
+            dx = eta * field.spatial_score(xf, 0.0, goals=False, terms=terms)[:, layout.free_idx]
             norm = dx.norm(dim=-1, keepdim=True)
             x = x + dx * (max_step / norm.clamp_min(max_step)).clamp(max=1.0)
     return layout.split(x)

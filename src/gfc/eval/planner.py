@@ -19,7 +19,7 @@ from gfc.compose.sampling import SampleResult, polish, sample_plan
 from gfc.errors import GFCError
 from gfc.graph.core import Layout
 from gfc.sim.scene import SceneSpec
-from gfc.tasks.compile import CompiledTask, ModelLibrary, compile_task
+from gfc.tasks.compile import RIGID_WEIGHT, CompiledTask, ModelLibrary, compile_task
 from gfc.tasks.spec import TaskSpec
 
 
@@ -80,7 +80,8 @@ class GFCPlanner:
         layout = compiled.graph.compile()
         res = sample_plan(layout, self.candidates, steps=self.steps, sampler=self.sampler,
                           seed=seed, denoise=True, **self.options)
-        res.samples = polish(layout, res.samples, steps=self.polish_steps)
+        res.samples = polish(layout, res.samples, steps=self.polish_steps,
+                             min_weight=RIGID_WEIGHT)
         energy = goal_energies(layout, res)
         order = np.argsort(energy, kind="stable")
         cands = [Candidate(r, int(i), float(energy[i]),

@@ -59,6 +59,7 @@ HANDOVER_APART = 0.15     # m between the two grippers at a hand-over (hands: 0.
 RIGID_WEIGHT = 1e5
 CONSTRAINT_WEIGHT = 2000.0
 CW = CONSTRAINT_WEIGHT
+PLACE_CLEARANCE = 0.02    # m between footprints of a placed object and the others
 
 
 class ModelLibrary(Protocol):
@@ -318,6 +319,21 @@ class _Builder:
             self.graph.spatial.append(SpatialFactor(
                 f"hand-over apart @{c.step}", (before[f"ee({other})"], b.nodes["effect_ee"]),
                 MinDistance(HANDOVER_APART, planar=False), CONSTRAINT_WEIGHT))
+        if c.skill == "place" and self.kinds[c.args["target"]] == "table":
+            # on the table the action X_TO is the object's pose in W: the predicted effect is
+            # that pose, and it keeps clear of every other object (planar footprints)
+            obj = c.args["obj"]
+            assert b.action is not None
+            self.graph.spatial.append(SpatialFactor(
+                f"placed {obj} @{c.step}", (b.action, b.nodes["effect_obj"]),
+                QuadraticEnergy(np.zeros(POSE_DIM), POSE_DIM), RIGID_WEIGHT))
+            for other, kind in self.kinds.items():
+                if other in (obj, "table"):
+                    continue
+                gap = footprint_radius(self.kinds[obj]) + footprint_radius(kind) + PLACE_CLEARANCE
+                self.add_energy(f"{obj} clear of {other} @{c.step}",
+                                MinDistance(gap, planar=True),
+                                (b.action, self.cur[other]), CW)
         elif c.skill == "place" and self.kinds[c.args["target"]] in ("box", "hammer_box") \
                 and self.kinds[c.args["obj"]] != "lid":   # a lid on a box covers it
             lo, hi = box_region(self.scene, c.args["target"], self.kinds[c.args["obj"]])
@@ -423,6 +439,12 @@ def pour_aligned(kind_dst: str, kind_src: str) -> PointOffset:
     return PointOffset(KINDS[kind_dst].point_O("opening"), KINDS[kind_src].point_O("opening"),
                        (0.0, 0.0, 0.10), dir_b=KINDS[kind_src].dirs["axis"],
                        target_dir=(0.0, 0.0, 1.0), slack=(0.01, 0.01, 0.04))
+
+
+def footprint_radius(kind: str) -> float:
+    """Half the diagonal of an object's footprint (its xy bounding box in its own frame)."""
+    lo, hi = KINDS[kind].aabb_O()
+    return float(np.hypot(hi[0] - lo[0], hi[1] - lo[1]) / 2)
 
 
 def box_region(scene: SceneSpec, box: str, kind: str) -> tuple[np.ndarray, np.ndarray]:
