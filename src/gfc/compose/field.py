@@ -24,17 +24,6 @@ def annealed_weight(weight: float, sigma: float, n_nodes: int) -> float:
     return weight / (1.0 + n_nodes * weight * sigma**2)
 
 
-def spatial_grad(term: SpatialTerm, x: torch.Tensor) -> torch.Tensor:
-    """∇d for a spatial term's slice x (N, D): the energy's own ``grad``, else autograd."""
-    grad = getattr(term.energy, "grad", None)
-    if grad is not None:
-        return grad(x)
-    with torch.enable_grad():
-        xg = x.detach().requires_grad_(True)
-        (g,) = torch.autograd.grad(term.energy.energy(xg).sum(), xg)
-    return g
-
-
 class ComposedField:
     def __init__(self, layout: Layout, *, obs_noise: torch.Tensor | None = None) -> None:
         self.layout = layout
