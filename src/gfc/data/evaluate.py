@@ -88,7 +88,9 @@ def condition_and_sample(model: Any, entry: LibraryEntry, observed: dict[str, Ar
     nodes = {nm: Node(nm, d, observed=np.asarray(observed[nm], dtype=float)
                       if nm in observed else None) for nm, d in zip(names, dims, strict=True)}
     graph = FactorGraph(nodes, [TemporalFactor(entry.name, names, model, roles)])
-    res = sample_plan(graph, n, steps=steps, sampler=sampler, seed=seed, **options)
+    # denoised to σ = 0, as the planner executes its samples
+    res = sample_plan(graph, n, steps=steps, sampler=sampler, seed=seed, denoise=True,
+                      **options)
     return {k: np.asarray(v) for k, v in res.samples.items()}
 
 
