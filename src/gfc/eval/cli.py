@@ -22,12 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Sample N candidate plans for TASK's seeded initial scene, "
                                    "rank them by goal satisfaction, write DIR/plan.json, and "
                                    "execute the best in the simulator (--execute).")
-    p.add_argument("task", metavar="TASK")
-    p.add_argument("--candidates", type=int, default=10)
-    p.add_argument("--top", type=int, default=5)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--sampler", choices=sorted(SAMPLERS), default="sde")
-    p.add_argument("--steps", type=int, default=50)
+    _planning_args(p)
     p.add_argument("--out", type=Path, default=Path("out/plan"), metavar="DIR")
     p.add_argument("--execute", action="store_true",
                    help="execute the ranked candidates (up to --top) until one succeeds")
@@ -36,17 +31,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_plan)
 
     e = sub.add_parser("eval", help="evaluate a planner on a task over seeded trials")
-    e.add_argument("task", metavar="TASK")
+    _planning_args(e)
     e.add_argument("--trials", type=int, default=100)
     e.add_argument("--planner", default="gfc")
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--candidates", type=int, default=10)
-    e.add_argument("--top", type=int, default=5)
-    e.add_argument("--sampler", choices=sorted(SAMPLERS), default="sde")
-    e.add_argument("--steps", type=int, default=50)
     e.add_argument("--workers", type=int, default=1)
     e.add_argument("--out", type=Path, required=True, metavar="DIR")
     e.set_defaults(func=cmd_eval)
+
+
+def _planning_args(p: argparse.ArgumentParser) -> None:
+    """The arguments `plan` and `eval` share: the task, the seed and the sampler's settings."""
+    p.add_argument("task", metavar="TASK")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--candidates", type=int, default=10)
+    p.add_argument("--top", type=int, default=5)
+    p.add_argument("--sampler", choices=sorted(SAMPLERS), default="sde")
+    p.add_argument("--steps", type=int, default=50)
 
 
 def cmd_tasks(args: argparse.Namespace) -> int:
