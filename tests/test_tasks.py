@@ -36,7 +36,7 @@ class StubLibrary:
 
 
 HORIZON = {"hammer_place": 4, "hammer_nail": 11, "pour_cup": 5, "pot_reorient": 4,
-           "hammer_nail_v1": 16, "hammer_nail_v2": 18}
+           "hammer_nail_v1": 16, "hammer_nail_v2": 18, "hammer_nail_v3": 20}
 
 
 @pytest.mark.parametrize("name", sorted(HORIZON))

@@ -215,3 +215,28 @@ def vec9_to_pose(v: ArrayLike) -> Array:
     X[..., :3, 3] = v[..., 0:3] * POS_SCALE
     X[..., 3, 3] = 1.0
     return X
+
+
+def boxes_overlap(X_WA: ArrayLike, half_A: ArrayLike, X_WB: ArrayLike, half_B: ArrayLike,
+                  margin: float = 0.0) -> bool:
+    """Whether two oriented boxes overlap (separating-axis test over the 15 candidate axes).
+
+    ``X_WA`` is the pose of box A's centre frame, ``half_A`` its half extents along that frame's
+    axes; likewise B. ``margin`` grows both boxes by that much on every side.
+    """
+    RA, RB = rotation(X_WA), rotation(X_WB)
+    hA = np.asarray(half_A, dtype=float) + margin
+    hB = np.asarray(half_B, dtype=float) + margin
+    d = position(X_WB) - position(X_WA)
+    axes = [RA[:, i] for i in range(3)] + [RB[:, i] for i in range(3)]
+    for i in range(3):
+        for j in range(3):
+            c = np.cross(RA[:, i], RB[:, j])
+            if np.linalg.norm(c) > 1e-9:
+                axes.append(c / np.linalg.norm(c))
+    for u in axes:
+        rA = float(np.sum(hA * np.abs(RA.T @ u)))
+        rB = float(np.sum(hB * np.abs(RB.T @ u)))
+        if abs(float(d @ u)) > rA + rB:
+            return False
+    return True

@@ -31,7 +31,7 @@ from gfc.sim.world import World
 from gfc.skills.base import SkillOutcome, Status
 from gfc.skills.move import Move
 from gfc.skills.pick import Pick, top_grasp
-from gfc.skills.place import Place
+from gfc.skills.place import Place, covering
 from gfc.skills.push_pull import Pull, Push
 
 STATUSES = ("success", "type1", "type2", "type3")
@@ -221,9 +221,16 @@ def propose_place(world: World, arm: str, obj: str, target: str,
     """X_TO: the held object's current tilt, a new yaw, a spot in the target's support frame.
 
     Table: anywhere in front of the acting arm (B: x 0.25–0.75 m, |y| ≤ 0.6 m); a box: within
-    the inner third, the object's yaw aligned with the box (hammer along the long side).
+    the inner third, the object's yaw aligned with the box (hammer along the long side); a lid
+    on a box: on the rim, near the centre, aligned with the box (either way round).
     """
     kind = world.kinds[obj]
+    if target != "table" and covering(kind, world.kinds[target]):
+        X_TO = pr.cover_pose_T(kind, world.kinds[target],
+                               float(rng.choice([0.0, np.pi])) + rng.normal(0.0, 0.04))
+        X_TO[:2, 3] = rng.normal(0.0, 0.006, 2)
+        X_TO[2, 3] += rng.uniform(0.003, 0.012)
+        return X_TO
     X_WO = world.object_pose(obj)
     R_flat = gm.rot_z(-gm.yaw_of(X_WO)) @ X_WO[:3, :3]
     if target == "table":

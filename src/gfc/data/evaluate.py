@@ -8,9 +8,10 @@ values and its action (and effects) sampled by the GFC sampler on a one-factor g
 action is executed in the simulator and its outcome recorded. Trials whose setup fails are
 counted apart (``setup_failed``) and not as trials of the model.
 
-ReGrasp's model does not see the giving gripper (S5 builds it from Pick and Move data); as the
-planner does with its hand-over spatial factor, the first of the candidates whose grasp is at
-least ``REGRASP_CLEARANCE`` from the giving gripper is executed (no simulator call).
+ReGrasp's model does not see the giving gripper (S5 builds it from Pick and Move data); the
+first of ``REGRASP_CANDIDATES`` candidates whose gripper boxes are clear of the giving gripper's
+(:func:`gfc.skills.regrasp.grippers_clear`, no simulator call) is executed, the first candidate
+if none is.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ from gfc.skills.place import Place
 from gfc.skills.push_pull import Pull, Push
 from gfc.skills.regrasp import ReGrasp
 
-REGRASP_CLEARANCE = 0.09
+REGRASP_CANDIDATES = 16
 EVAL_SEED_OFFSET = 1_000_003
 
 
@@ -109,7 +110,7 @@ def _handover(c: _Chunk, giver: str, obj: str) -> bool:
 
 
 def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: int, *,
-                   sampler: str = "sde", steps: int = 50, candidates: int = 8,
+                   sampler: str = "sde", steps: int = 50,
                    options: dict[str, Any] | None = None, bar: tqdm | None = None) -> ModelResult:
     key: ModelKey = entry.key
     model = lib.model(entry.skill, entry.object, entry.target)
@@ -162,7 +163,7 @@ def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: in
                     observed[nm] = obj_B(w, arm, key.tool or "hook")
                 elif role == "target":
                     observed[nm] = target_B(w, arm, key.target or "table")
-            n = candidates if key.skill == "regrasp" else 1
+            n = REGRASP_CANDIDATES if key.skill == "regrasp" else 1
             t0 = time.perf_counter()
             smp = condition_and_sample(model, entry, observed, n, sampler=sampler, steps=steps,
                                        seed=int(base + t), options=options or {})
@@ -170,11 +171,12 @@ def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: in
             a = smp["action"]
             pick_i = 0
             if key.skill == "regrasp":
+                from gfc.skills.regrasp import grippers_clear
+
                 X_WO = w.object_pose(obj)
-                giver_p = gm.position(w.ee_pose(w.other(arm)))
+                X_WE_giver = w.ee_pose(w.other(arm))
                 for i in range(n):
-                    p = gm.position(X_WO @ gm.vec9_to_pose(a[i]))
-                    if np.linalg.norm(p - giver_p) >= REGRASP_CLEARANCE:
+                    if grippers_clear(X_WO @ gm.vec9_to_pose(a[i]), X_WE_giver):
                         pick_i = i
                         break
             act = a[pick_i]

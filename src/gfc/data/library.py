@@ -30,6 +30,8 @@ MANIFEST = "manifest.json"
 #: the network and training steps of the shipped library (see build_model)
 NETWORK = "GFC-XS"
 TRAIN_STEPS = 3000
+#: further TrainConfig settings of the shipped library
+TRAIN_OPTIONS: dict[str, Any] = {}
 
 
 @dataclass
@@ -120,7 +122,8 @@ def load_library(root: str | Path | None = None) -> SkillLibrary:
 
 # --------------------------------------------------------------------------- building
 def build_model(name: str, data_root: str, lib_root: str, work_root: str, steps: int,
-                network: str, seed: int = 0) -> dict[str, Any]:
+                network: str, seed: int = 0,
+                options: dict[str, Any] | None = None) -> dict[str, Any]:
     """Train one model on its collected data; write its fp16 checkpoint into the library.
 
     Returns its manifest entry. Runs in a worker process (one torch thread).
@@ -148,8 +151,9 @@ def build_model(name: str, data_root: str, lib_root: str, work_root: str, steps:
     work = Path(work_root) / name
     t0 = time.perf_counter()
     res = train_model(np.asarray(x, dtype=np.float32), sig,
-                      config=TrainConfig(steps=steps, network=network, seed=seed,
-                                         checkpoint_every=0),
+                      config=TrainConfig(**{**TRAIN_OPTIONS, **(options or {}), "steps": steps,
+                                            "network": network, "seed": seed,
+                                            "checkpoint_every": 0}),
                       out=work, data_info={"data_manifest_sha256": data_hash})
     seconds = time.perf_counter() - t0
     tensors, meta, _ = read_checkpoint(work)
@@ -183,7 +187,8 @@ def write_manifest(lib_root: str | Path, entries: list[dict[str, Any]],
 
 def train_library(names: list[str], data_root: str | Path, lib_root: str | Path, *,
                   workers: int = 2, steps: int = TRAIN_STEPS, network: str = NETWORK,
-                  seed: int = 0, progress: bool = True) -> Path:
+                  seed: int = 0, progress: bool = True,
+                  options: dict[str, Any] | None = None) -> Path:
     """Train the named models in parallel worker processes and (re)write the manifest.
 
     Entries of models not retrained are kept from the existing manifest.
@@ -204,7 +209,7 @@ def train_library(names: list[str], data_root: str | Path, lib_root: str | Path,
                dynamic_ncols=True)
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
         futs = {pool.submit(build_model, n, str(data_root), str(lib_root), str(work), steps,
-                            network, seed): n for n in names}
+                            network, seed, options): n for n in names}
         try:
             for fut in as_completed(futs):
                 e = fut.result()

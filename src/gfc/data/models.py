@@ -38,7 +38,7 @@ MOVE_OBJECTS = ("lid", "cube", "hammer", "nail", "mug_pink", "mug_green", "pot")
 REGRASP_OBJECTS = ("cube", "hammer", "nail", "mug_pink", "mug_green")
 #: place targets by kind: "table", "box" (the small box) and "hammer_box"
 PLACE_PAIRS = tuple((o, "table") for o in MOVE_OBJECTS) + (
-    ("cube", "box"), ("cube", "hammer_box"), ("hammer", "hammer_box"))
+    ("cube", "box"), ("cube", "hammer_box"), ("hammer", "hammer_box"), ("lid", "hammer_box"))
 HOOK_OBJECTS = ("cube",)
 TOOL = "hook"
 ROLE_DIMS = {"obj": 9, "ee": 9, "target": 9, "tool": 9, "other_ee": 9}

@@ -9,7 +9,7 @@ from typing import Any
 import torch
 
 from gfc.diffusion.checkpoint import read_checkpoint
-from gfc.diffusion.network import PRECONDITIONING, Conditioning, ScoreNet, build_network
+from gfc.diffusion.network import PRECONDITIONINGS, Conditioning, ScoreNet, build_network
 from gfc.diffusion.schedule import NoiseSchedule
 from gfc.diffusion.signature import FactorSignature
 from gfc.errors import CheckpointError, SpecError
@@ -114,13 +114,14 @@ def factor_from_checkpoint(tensors: dict[str, torch.Tensor], meta: dict[str, Any
         raise CheckpointError(f"{meta_path}: unsupported normalization {norm!r} "
                               "(this gfc reads {'kind': 'identity'})")
     pre = meta["preconditioning"]
-    if not isinstance(pre, dict) or pre.get("kind") != PRECONDITIONING:
+    if not isinstance(pre, dict) or pre.get("kind") not in PRECONDITIONINGS:
         raise CheckpointError(f"{meta_path}: unsupported preconditioning {pre!r}")
     net_meta = meta["network"]
     try:
         schedule = NoiseSchedule.from_dict(meta["schedule"])
         network = build_network(signature.nodes, dict(net_meta["kwargs"]),
-                                sigma_data=float(pre["sigma_data"]))
+                                sigma_data=float(pre["sigma_data"]),
+                                preconditioning=str(pre["kind"]))
     except (KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"{meta_path}: bad network or schedule entry: {exc}") from None
     expected = network.state_dict()

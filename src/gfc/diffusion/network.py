@@ -36,6 +36,11 @@ from torch import nn
 
 ROLES: tuple[str, ...] = ("pre", "action", "effect")
 PRECONDITIONING = "eps-score-scaled-v1"   # the c_in/c_skip/c_out/c_noise below, in checkpoints
+#: the output scalings a network can be built with (the kind is stored in its checkpoint):
+#: "eps-score-scaled-v1" c_out = σ / sqrt(σ² + σ_data²) (above); "edm-v1" EDM's
+#: c_out = σ_data / sqrt(σ² + σ_data²), i.e. the denoiser D = x − σ ε̂ = c_skip_D x + c_out_D F
+#: with EDM's c_skip_D, c_out_D, so F is an O(1) target at every σ, the smallest included.
+PRECONDITIONINGS: tuple[str, ...] = (PRECONDITIONING, "edm-v1")
 
 
 @dataclass(frozen=True)
@@ -192,6 +197,7 @@ class ScoreNet(nn.Module):
         mlp_ratio: float = 2.0,
         dropout: float = 0.1,
         sigma_data: float = 0.5,
+        preconditioning: str = PRECONDITIONING,
         frequency_embedding_size: int = 256,
         max_frequency: float = 10.0,
     ) -> None:
@@ -210,6 +216,10 @@ class ScoreNet(nn.Module):
         self.dim = sum(self.node_dims)
         self.hidden_size = hidden_size
         self.sigma_data = float(sigma_data)
+        if preconditioning not in PRECONDITIONINGS:
+            raise ValueError(f"unknown preconditioning {preconditioning!r}; known: "
+                             f"{', '.join(PRECONDITIONINGS)}")
+        self.preconditioning = preconditioning
         offsets = [0]
         for d in self.node_dims:
             offsets.append(offsets[-1] + d)
@@ -278,7 +288,8 @@ class ScoreNet(nn.Module):
         return Conditioning(
             c_in=c_in,
             c_skip=s / s2,                                                   # (B, 1)
-            c_out=s * c_in,                                                  # (B, 1)
+            c_out=(s if self.preconditioning == PRECONDITIONING else self.sigma_data)
+            * c_in,                                                          # (B, 1)
             blocks=tuple(block.modulation(c) for block in self.blocks),
             final=self.final_layer.modulation(c),
         )
@@ -348,7 +359,8 @@ NETWORK_CONFIGS: dict[str, dict[str, Any]] = {
 
 
 def build_network(nodes: Sequence[NodeSpec], config: str | dict[str, Any] = "GFC-S",
-                  sigma_data: float = 0.5) -> ScoreNet:
+                  sigma_data: float = 0.5,
+                  preconditioning: str = PRECONDITIONING) -> ScoreNet:
     """Build a :class:`ScoreNet` from a named config (or a dict of its keyword arguments)."""
     if isinstance(config, str):
         if config not in NETWORK_CONFIGS:
@@ -356,4 +368,4 @@ def build_network(nodes: Sequence[NodeSpec], config: str | dict[str, Any] = "GFC
         kwargs = NETWORK_CONFIGS[config]
     else:
         kwargs = config
-    return ScoreNet(nodes, sigma_data=sigma_data, **kwargs)
+    return ScoreNet(nodes, sigma_data=sigma_data, preconditioning=preconditioning, **kwargs)

@@ -29,7 +29,13 @@ from tqdm import tqdm
 
 from gfc.diffusion.checkpoint import checkpoint_paths, write_checkpoint
 from gfc.diffusion.factor import LearnedFactor
-from gfc.diffusion.network import NETWORK_CONFIGS, PRECONDITIONING, ScoreNet, build_network
+from gfc.diffusion.network import (
+    NETWORK_CONFIGS,
+    PRECONDITIONING,
+    PRECONDITIONINGS,
+    ScoreNet,
+    build_network,
+)
 from gfc.diffusion.schedule import DEFAULT_SCHEDULE, NoiseSchedule
 from gfc.diffusion.signature import FactorSignature
 from gfc.version import __version__
@@ -50,6 +56,7 @@ class TrainConfig:
     ema_decay: float = 0.999           # with warm-up: min(ema_decay, (1 + k) / (10 + k))
     network: str = "GFC-S"
     sigma_data: float = 0.5            # fixed preconditioning constant, not a data statistic
+    preconditioning: str = PRECONDITIONING  # or "edm-v1" (see gfc.diffusion.network)
     checkpoint_every: int = 1000       # also writes the final checkpoint; 0 = final only
     loss_weight: str = "uniform"       # λ(σ): "uniform" (1) or "edm"
     seed: int = 0
@@ -63,6 +70,9 @@ class TrainConfig:
             raise ValueError(f"unknown network {self.network!r}; known: {sorted(NETWORK_CONFIGS)}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError("ema_decay must be in [0, 1)")
+        if self.preconditioning not in PRECONDITIONINGS:
+            raise ValueError(f"unknown preconditioning {self.preconditioning!r}; known: "
+                             f"{', '.join(PRECONDITIONINGS)}")
         if self.loss_weight not in LOSS_WEIGHTS:
             raise ValueError(f"unknown loss_weight {self.loss_weight!r}; known: "
                              f"{sorted(LOSS_WEIGHTS)}")
@@ -118,10 +128,12 @@ def _checkpoint_meta(signature: FactorSignature, config: TrainConfig, schedule: 
         "gfc_version": __version__,
         "signature": signature.to_dict(),
         "network": {"config": config.network, "kwargs": dict(net.settings)},
-        "preconditioning": {"kind": PRECONDITIONING, "sigma_data": config.sigma_data,
+        "preconditioning": {"kind": config.preconditioning, "sigma_data": config.sigma_data,
                             "c_in": "1/sqrt(sigma^2+sigma_data^2)",
                             "c_skip": "sigma/(sigma^2+sigma_data^2)",
-                            "c_out": "sigma/sqrt(sigma^2+sigma_data^2)",
+                            "c_out": ("sigma/sqrt(sigma^2+sigma_data^2)"
+                                      if config.preconditioning == PRECONDITIONING
+                                      else "sigma_data/sqrt(sigma^2+sigma_data^2)"),
                             "c_noise": "log(sigma)/4", "prediction": "eps = c_skip*x - c_out*F",
                             "score": "-eps/sigma"},
         "normalization": {"kind": "identity"},
@@ -174,7 +186,8 @@ def _train(x_all: torch.Tensor, signature: FactorSignature, config: TrainConfig,
     m = x_all.shape[0]
     torch.manual_seed(config.seed)          # initialisation and dropout
     gen = torch.Generator().manual_seed(config.seed + 1)   # batches, σ and ε
-    net = build_network(signature.nodes, config.network, sigma_data=config.sigma_data)
+    net = build_network(signature.nodes, config.network, sigma_data=config.sigma_data,
+                        preconditioning=config.preconditioning)
     ema = copy.deepcopy(net).eval().requires_grad_(False)
     net.train()
     params = [p for p in net.parameters()]

@@ -54,6 +54,22 @@ def in_box(kind: str, X_WO: Array, box_kind: str, X_Wbox: Array, tol: float = 0.
     return bool(inside and lo[2] > -tol and lo[2] < BOX_HEIGHT - WALL)
 
 
+def cover_pose_T(lid_kind: str, box_kind: str, yaw: float = 0.0) -> Array:
+    """X_TO of a lid resting on a box's rim, centred and aligned with it (T: the box's support
+    frame, see support_frame)."""
+    return gm.make((0.0, 0.0, BOX_HEIGHT - WALL + KINDS[lid_kind].bottom), gm.rot_z(yaw))
+
+
+def covers(kind: str, X_WO: Array, box_kind: str, X_Wbox: Array, tol: float = 0.015,
+           yaw_tol: float = 0.15) -> bool:
+    """A lid rests on the box's rim, centred within ``tol`` and aligned (yaw modulo π)."""
+    X_TO = gm.inverse(support_frame(box_kind, X_Wbox)) @ X_WO
+    ref = cover_pose_T(kind, box_kind)
+    dyaw = (gm.yaw_of(X_TO) + np.pi / 2) % np.pi - np.pi / 2
+    return bool(np.hypot(*X_TO[:2, 3]) < tol and abs(X_TO[2, 3] - ref[2, 3]) < 0.01
+                and abs(dyaw) < yaw_tol and upright(X_TO))
+
+
 def on_table(kind: str, X_WO: Array, tol: float = 0.01) -> bool:
     """Resting on the table top (its lowest point at z ≈ 0)."""
     lo, _ = world_aabb(kind, X_WO)

@@ -22,6 +22,11 @@ PRE_PLACE = 0.08
 SUPPORT_PENETRATION = 0.012  # how deep a placement may dig into its support (m)
 
 
+def covering(kind: str, target_kind: str) -> bool:
+    """Placing a lid on a box covers the box (it rests on the rim, not inside)."""
+    return kind == "lid" and target_kind in pr.BOX_INNER
+
+
 def target_frame(world: World, target: str) -> Array:
     """X_WT of a place target ("table" or a box name)."""
     if target == "table":
@@ -68,12 +73,15 @@ class Place(Skill):
             world.settle_until_still(240)
             X_WO_now = world.object_pose(obj)
             if target == "table":
-                ok = pr.on_table(kind, X_WO_now)
+                ok, where = pr.on_table(kind, X_WO_now), "on"
+            elif covering(kind, world.kinds[target]):
+                ok = pr.covers(kind, X_WO_now, world.kinds[target], world.object_pose(target))
+                where = "covering"
             else:
                 ok = pr.in_box(kind, X_WO_now, world.kinds[target], world.object_pose(target))
+                where = "in"
             if not ok:
-                raise fail3(f"{obj} did not come to rest {'on' if target == 'table' else 'in'} "
-                            f"the {target}")
+                raise fail3(f"{obj} did not come to rest {where} the {target}")
             return ""
 
         return run_guarded("place", world, body)

@@ -71,3 +71,25 @@ class ReGrasp(Skill):
         return run_guarded("regrasp", world, body)
 
     propose = Pick.propose
+
+
+#: the open Panda gripper as boxes in its grasp frame E (centre, half extents; from the
+#: links' bounding boxes with E axis-aligned): the hand, and the two open fingers together
+GRIPPER_BOXES_E: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...] = (
+    ((0.0, 0.0, -0.085), (0.036, 0.106, 0.05)),
+    ((0.0, 0.0, -0.0195), (0.014, 0.07, 0.0305)),
+)
+
+
+def grippers_clear(X_WE_a: Array, X_WE_b: Array, margin: float = 0.01) -> bool:
+    """Whether two open grippers at these grasp-frame poses keep ``margin`` apart (no simulator:
+    boxes of the hand and fingers, see GRIPPER_BOXES_E). A hand-over needs this of the receiving
+    grasp and the giving gripper."""
+    from gfc import geometry as gm
+
+    for ca, ha in GRIPPER_BOXES_E:
+        for cb, hb in GRIPPER_BOXES_E:
+            if gm.boxes_overlap(np.asarray(X_WE_a) @ gm.make(ca), ha,
+                                np.asarray(X_WE_b) @ gm.make(cb), hb, margin):
+                return False
+    return True
