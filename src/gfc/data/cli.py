@@ -30,6 +30,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, help="training steps per model")
+    p.add_argument("--network", help="network config (default: the shipped library's)")
     p.add_argument("--fresh", action="store_true",
                    help="from scratch: delete the data directory first")
     p.add_argument("--train-only", action="store_true", help="train on the data collected")
@@ -83,7 +84,7 @@ def run_build(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from gfc.data.collect import collect
-    from gfc.data.library import LIBRARY_DIR, TRAIN_STEPS, train_library
+    from gfc.data.library import LIBRARY_DIR, NETWORK, TRAIN_STEPS, train_library
     from gfc.data.models import all_models
 
     keys = all_models()
@@ -109,7 +110,8 @@ def run_build(args: argparse.Namespace) -> int:
     print(f"collection: {t1 - t0:.0f} s; training {len(keys)} models")
     lib = args.library or LIBRARY_DIR
     path = train_library([k.name for k in keys], args.data, lib, workers=args.workers,
-                         steps=args.steps or TRAIN_STEPS, seed=args.seed)
+                         steps=args.steps or TRAIN_STEPS, network=args.network or NETWORK,
+                         seed=args.seed)
     print(f"library written: {path}  (collection {t1 - t0:.0f} s, training "
           f"{time.perf_counter() - t1:.0f} s)")
     return 0

@@ -27,9 +27,11 @@ from gfc.errors import GFCError
 
 LIBRARY_DIR = Path(__file__).resolve().parent.parent / "library"
 MANIFEST = "manifest.json"
-#: the network and training steps of the shipped library (see build_model)
-NETWORK = "GFC-XS"
-TRAIN_STEPS = 3000
+#: the network and training steps of the shipped library (see build_model): the paper's network
+#: (Table S1). GFC-XS at 3000 steps gave samples 2-5 cm from any training grasp; GFC-S at
+#: 8000 steps gets close to the data (bench/bench_library.py measures it)
+NETWORK = "GFC-S"
+TRAIN_STEPS = 8000
 #: further TrainConfig settings of the shipped library
 TRAIN_OPTIONS: dict[str, Any] = {}
 

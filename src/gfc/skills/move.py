@@ -69,8 +69,14 @@ class Move(Skill):
         return gm.make(p, R)
 
     @staticmethod
-    def execute_parallel(world: World, targets: dict[str, Array]) -> SkillOutcome:
-        """Two Moves in one step: ``targets`` maps arm -> X_BE."""
+    def execute_parallel(world: World, targets: dict[str, Array],
+                         X_WO_goal: Array | None = None) -> SkillOutcome:
+        """Two Moves in one step: ``targets`` maps arm -> X_BE.
+
+        Both arms holding one object carry it rigidly. Its goal is ``X_WO_goal`` when the
+        caller knows the planned object pose (the targets were then checked against the grasps
+        the plan assumed); otherwise the targets with the grasps as measured now must agree.
+        """
         def body() -> str:
             arms = tuple(targets)
             X_WE = {a: world.X_WB[a] @ np.asarray(X, dtype=float) for a, X in targets.items()}
@@ -85,13 +91,15 @@ class Move(Skill):
             a0, a1 = arms
             h0, h1 = world.held[a0], world.held[a1]
             assert h0 is not None and h1 is not None
-            X_WO_goal = X_WE[a0] @ h0.X_EO
-            X_WO_goal_1 = X_WE[a1] @ h1.X_EO
-            dp, dr = gm.pose_distance(X_WO_goal, X_WO_goal_1)
+            if X_WO_goal is not None:
+                carry_dual(world, (a0, a1), np.asarray(X_WO_goal, dtype=float))
+                return ""
+            goal = X_WE[a0] @ h0.X_EO
+            dp, dr = gm.pose_distance(goal, X_WE[a1] @ h1.X_EO)
             if dp > RIGID_POS_TOL or dr > RIGID_ROT_TOL:
                 raise fail1(f"the two move targets break the rigid grasp transform "
                             f"({dp * 100:.1f} cm, {dr:.2f} rad)")
-            carry_dual(world, (a0, a1), X_WO_goal)
+            carry_dual(world, (a0, a1), goal)
             return ""
 
         return run_guarded("move", world, body)

@@ -287,6 +287,13 @@ class _Builder:
                 f"rigid carry {calls[0].args['obj']} @{calls[0].step}",
                 (gl, gr, str(acts["left"]), str(acts["right"])), SameRelativePose(),
                 RIGID_WEIGHT))
+        if len(calls) == 2 and all(c.skill == "pick" for c in calls) and \
+                calls[0].args["obj"] == calls[1].args["obj"]:
+            # two grippers grasping one object: apart, as at a hand-over
+            ees = [b.nodes["effect_ee"] for b in step_bindings]
+            self.graph.spatial.append(SpatialFactor(
+                f"two-handed grasp apart @{calls[0].step}", (ees[0], ees[1]),
+                MinDistance(HANDOVER_APART, planar=False), CONSTRAINT_WEIGHT))
         self.bindings.append(step_bindings)
         self.versions.append(dict(self.cur))
 
