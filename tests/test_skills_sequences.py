@@ -34,3 +34,28 @@ def test_sequence_frames_save_as_gif(tmp_path):
         assert all(o.ok for o in scripted.pot_reorient(w))
         path = save_animation(w.recorder.frames, tmp_path / "pot.gif")
         assert len(w.recorder.frames) > 5 and path.stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_two_arm_carry_goes_to_the_planned_object_pose():
+    """Targets computed with the planned (nominal) grasps, not the ones the hands ended up
+    with: given the planned object pose, the carry takes the pot there with the grasps held."""
+    import numpy as np
+
+    from gfc import geometry as gm
+    from gfc.skills.move import Move
+    from gfc.skills.pick import Pick
+    from gfc.skills.scripted import pot_handle_grasp
+
+    with World(make_task_scene("pot_reorient", 1), seed=1) as w:
+        grasps = {"left": pot_handle_grasp("+"), "right": pot_handle_grasp("-")}
+        assert Pick.execute_parallel(w, {a: ("pot", g) for a, g in grasps.items()}).ok
+        X_WO = w.object_pose("pot")
+        X_goal = gm.make(gm.position(X_WO) + np.array([0, 0, 0.05]),
+                         gm.rot_z(w.scene.info["target_yaw"]))
+        targets = {a: gm.inverse(w.X_WB[a]) @ X_goal @ g for a, g in grasps.items()}
+        out = Move.execute_parallel(w, targets, X_WO_goal=X_goal)
+        assert out.ok, str(out)
+        assert scripted.pot_reorient_done(w)
+        dp, _ = gm.pose_distance(w.object_pose("pot"), X_goal)
+        assert dp < 0.03

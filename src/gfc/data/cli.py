@@ -147,6 +147,9 @@ def run_eval(args: argparse.Namespace) -> int:
         bad = [m for m in args.models if m not in known]
         if bad:
             raise GFCError(f"unknown models {bad}; see `gfc skills`")
+    if args.final_steps and args.sampler != "mcmc":
+        raise GFCError("--final-steps sets the Langevin steps of the mcmc sampler; "
+                       f"the {args.sampler} sampler has none")
     opts = {"final_steps": args.final_steps} if args.final_steps else {}
     rep = eval_skills(lib, args.trials, args.seed, args.out, models=args.models,
                       sampler=args.sampler, steps=args.steps, options=opts)

@@ -180,6 +180,9 @@ def write_manifest(lib_root: str | Path, entries: list[dict[str, Any]],
 
     order = {k.name: i for i, k in enumerate(all_models())}
     entries = sorted(entries, key=lambda e: order.get(e["name"], 1 << 20))
+    # the networks and step counts the entries were actually trained with
+    info = {**info, "network": "+".join(sorted({str(e.get("network")) for e in entries})),
+            "train_steps": sorted({int(e.get("train_steps", 0)) for e in entries})}
     d = {**info, "models": entries}
     path = Path(lib_root) / MANIFEST
     atomic_write(path, (json.dumps(d, indent=1) + "\n").encode())
