@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -48,6 +49,9 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=8)
     args = ap.parse_args()
     torch.set_num_threads(1)
+    if not Path(args.data).is_dir():
+        print(f"skipped: no collected data at {args.data} (run `gfc build-library` first)")
+        return
     lib = load_library(args.library)
     opts = {"final_steps": args.final_steps} if args.final_steps else {}
     print(f"{'model':26s} {'data':>5s} {'data NN mm':>10s} {'sample NN mm':>12s} "

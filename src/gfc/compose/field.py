@@ -24,11 +24,43 @@ def annealed_weight(weight: float, sigma: float, n_nodes: int) -> float:
     return weight / (1.0 + n_nodes * weight * sigma**2)
 
 
+def _energy_key(term: SpatialTerm) -> tuple[object, ...]:
+    """Terms whose energies are equal (same class and parameters, same slice length) share one
+    batched evaluation: the energies are row-wise, so their slices stack along the batch."""
+    e = term.energy
+    params = []
+    for k, v in sorted(vars(e).items()):
+        if isinstance(v, torch.Tensor):
+            v = (tuple(v.shape), tuple(v.detach().reshape(-1).tolist()))
+        params.append((k, repr(v)))
+    return (type(e), tuple(params), int(term.idx.numel()))
+
+
+def batched_terms(terms: list[SpatialTerm]) -> list[tuple[SpatialTerm, list[int]]]:
+    """Group terms by :func:`_energy_key`: (representative term, member positions in
+    ``terms``) per group, in first-seen order."""
+    groups: dict[tuple[object, ...], list[int]] = {}
+    for i, t in enumerate(terms):
+        groups.setdefault(_energy_key(t), []).append(i)
+    return [(terms[m[0]], m) for m in groups.values()]
+
+
 class ComposedField:
     def __init__(self, layout: Layout, *, obs_noise: torch.Tensor | None = None) -> None:
         self.layout = layout
         self.obs_noise = obs_noise   # (N, O) fixed standard-normal draw, or None for clean values
         self.evaluations = 0
+        # per set of autograd terms: (representative, member positions, stacked index (T, D))
+        self._groups: dict[tuple[int, ...],
+                           list[tuple[SpatialTerm, list[int], torch.Tensor]]] = {}
+
+    def _batched(self, terms: list[SpatialTerm]
+                 ) -> list[tuple[SpatialTerm, list[int], torch.Tensor]]:
+        key = tuple(id(t) for t in terms)
+        if key not in self._groups:   # depends on the terms only, not on σ or x
+            self._groups[key] = [(rep, m, torch.stack([terms[i].idx for i in m]))
+                                 for rep, m in batched_terms(terms)]
+        return self._groups[key]
 
     def full(self, x: torch.Tensor, sigma: float) -> torch.Tensor:
         """Free coordinates (N, F) -> the full vector (N, dim), observed nodes filled in."""
@@ -73,9 +105,17 @@ class ComposedField:
             else:
                 auto.append((term, w))
         if auto:
+            N = xf.shape[0]
+            ws = [w for _, w in auto]
             with torch.enable_grad():
                 xg = xf.detach().requires_grad_(True)
-                total = sum(w * t.energy.energy(xg[:, t.idx]).sum() for t, w in auto)
+                total = xg.new_zeros(())
+                for rep, members, idx in self._batched([t for t, _ in auto]):
+                    T, D = idx.shape
+                    xs = xg[:, idx.reshape(-1)].reshape(N, T, D).transpose(0, 1)  # (T, N, D)
+                    e = rep.energy.energy(xs.reshape(T * N, D)).reshape(T, N)
+                    w = torch.tensor([ws[i] for i in members], dtype=xg.dtype)
+                    total = total + (w[:, None] * e).sum()
                 (g,) = torch.autograd.grad(total, xg)
             out = out - g
         return out
