@@ -28,7 +28,8 @@ def test_manifest_and_signatures(lib):
         assert (e.skill, e.object, e.target) == (key.skill, key.obj, key.target)
         assert e.dataset_size >= 2 and len(e.data_sha256) > 0
         assert (LIBRARY_DIR / f"{e.checkpoint}.safetensors").is_file()
-    assert lib.size_bytes() < 12e6
+    # GFC-S (Table S1) checkpoints are 1.1 MB each in fp16; the library stays well under 40 MB
+    assert lib.size_bytes() < 40e6
 
 
 def test_every_model_loads_once_and_samples(lib):
