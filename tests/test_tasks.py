@@ -190,3 +190,21 @@ def test_polish_makes_rigid_constraints_exact() -> None:
     for n, a in polished.items():
         if n not in touched:
             np.testing.assert_array_equal(a, res.samples[n])
+
+
+def test_handover_clearance_ranks_overlapping_grippers_last() -> None:
+    from gfc.eval.planner import handovers_clear
+
+    task = load_task(task_path("hammer_place"))
+    ct = compile_task(task, make_task_scene(task.scene, 0), StubLibrary())
+    reg = next(b for bs in ct.bindings for b in bs if b.call.skill == "regrasp")
+    k = next(i for i, bs in enumerate(ct.bindings) if reg in bs)
+    giver = ct.versions[k]["ee(left)"]
+    X_giver = gm.make((0.5, 0.0, 0.3), gm.rot_x(np.pi))
+    overlap = X_giver @ gm.make((0.0, 0.05, 0.0))                 # side by side, hands touch
+    apart = X_giver @ gm.make((0.0, 0.0, 0.15), gm.rot_x(np.pi))  # facing, 15 cm apart
+    samples = {n: np.zeros((2, ct.graph.nodes[n].dim)) for n in ct.graph.nodes
+               if ct.graph.nodes[n].observed is None}
+    samples[giver][:] = gm.pose_to_vec9(X_giver)
+    samples[reg.nodes["effect_ee"]] = gm.pose_to_vec9(np.stack([overlap, apart]))
+    assert handovers_clear(ct, samples).tolist() == [False, True]

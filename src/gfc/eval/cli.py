@@ -98,6 +98,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         "task": task.name, "seed": args.seed, "planner": plan.planner,
         "sample_seconds": plan.sample_seconds, "plan_seconds": plan.plan_seconds,
         "sampler": args.sampler, "steps": args.steps,
+        "handovers_clear": plan.info.get("handovers_clear"),
         "candidates": [{"rank": c.rank, "index": c.index, "goal_energy": c.goal_energy,
                         "actions": {b.action: c.sample[b.action] for st in plan.compiled.bindings
                                     for b in st if b.action}}

@@ -62,6 +62,34 @@ def goal_energies(layout: Layout, result: SampleResult) -> np.ndarray:
     return total.numpy().astype(np.float64)
 
 
+def handovers_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> np.ndarray:
+    """(N,) bool: at every hand-over of the plan, the receiving grasp's gripper keeps clear of
+    the giving gripper (:func:`gfc.skills.regrasp.grippers_clear`; geometry of the sampled
+    nodes only, no simulator)."""
+    from gfc import geometry as gm
+    from gfc.skills.regrasp import grippers_clear
+
+    n = next(iter(samples.values())).shape[0]
+    ok = np.ones(n, dtype=bool)
+    nodes = compiled.graph.nodes
+
+    def pose(name: str, i: int) -> np.ndarray:
+        v = samples[name][i] if name in samples else nodes[name].observed
+        return gm.vec9_to_pose(np.asarray(v, dtype=float))
+
+    for k, bs in enumerate(compiled.bindings):
+        for b in bs:
+            if b.call.skill != "regrasp" or "effect_ee" not in b.nodes:
+                continue
+            giver = "right" if b.call.arm == "left" else "left"
+            giver_node = compiled.versions[k][f"ee({giver})"]
+            for i in range(n):
+                if ok[i] and not grippers_clear(pose(b.nodes["effect_ee"], i),
+                                                pose(giver_node, i)):
+                    ok[i] = False
+    return ok
+
+
 class GFCPlanner:
     """Generative Factor Chaining: compose the skill factors, sample N plans, rank by goal."""
 
@@ -83,10 +111,12 @@ class GFCPlanner:
         res.samples = polish(layout, res.samples, steps=self.polish_steps,
                              min_weight=RIGID_WEIGHT)
         energy = goal_energies(layout, res)
-        order = np.argsort(energy, kind="stable")
+        clear = handovers_clear(compiled, res.samples)
+        # goal satisfaction first among candidates whose hand-overs keep the grippers apart
+        order = np.lexsort((energy, ~clear))
         cands = [Candidate(r, int(i), float(energy[i]),
                            {n: a[i] for n, a in res.samples.items()})
                  for r, i in enumerate(order)]
         return Plan(self.name, compiled, cands, res.seconds, time.perf_counter() - t0,
                     {"sampler": self.sampler, "steps": self.steps, "polish_steps":
-                     self.polish_steps, **self.options})
+                     self.polish_steps, "handovers_clear": int(clear.sum()), **self.options})

@@ -74,10 +74,12 @@ class ReGrasp(Skill):
 
 
 #: the open Panda gripper as boxes in its grasp frame E (centre, half extents; from the
-#: links' bounding boxes with E axis-aligned): the hand, and the two open fingers together
+#: links' bounding boxes with E axis-aligned): the hand, the two open fingers together, and
+#: the wrist behind the hand (the last arm links, which a receiving hand also must not touch)
 GRIPPER_BOXES_E: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...] = (
     ((0.0, 0.0, -0.085), (0.036, 0.106, 0.05)),
     ((0.0, 0.0, -0.0195), (0.014, 0.07, 0.0305)),
+    ((0.0, 0.0, -0.2), (0.06, 0.06, 0.065)),
 )
 
 
