@@ -196,3 +196,19 @@ def test_gfc_train_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert rc == 2
     err = capsys.readouterr().err
     assert "bad.npz" in err and "s1" in err
+
+
+def test_edm_output_scaling_round_trips(tmp_path: Path) -> None:
+    """A network trained with EDM's c_out reloads with it: its c_out is σ_data·c_in, not σ·c_in,
+    and the reloaded factor scores as the trained one."""
+    cfg = with_overrides(QUICK, preconditioning="edm-v1", checkpoint_every=0)
+    res = train_model(_data(), SIG, config=cfg, out=tmp_path / "edm")
+    meta = json.loads(checkpoint_paths(tmp_path / "edm")[1].read_text())
+    assert meta["preconditioning"]["kind"] == "edm-v1"
+    f = load_learned_factor(tmp_path / "edm")
+    cond = f.network.condition(torch.tensor([0.1]))
+    torch.testing.assert_close(cond.c_out, 0.5 * cond.c_in)
+    x = torch.randn(10, 5)
+    torch.testing.assert_close(f.score(x, 0.1), res.model.score(x, 0.1))
+    with pytest.raises(ValueError, match="preconditioning"):
+        with_overrides(QUICK, preconditioning="nope")

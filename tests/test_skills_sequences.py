@@ -39,7 +39,7 @@ def test_sequence_frames_save_as_gif(tmp_path):
 @pytest.mark.slow
 def test_two_arm_carry_goes_to_the_planned_object_pose():
     """Targets computed with the planned (nominal) grasps, not the ones the hands ended up
-    with: given the planned object pose, the carry takes the pot there with the grasps held."""
+    with: read with those grasps, the carry takes the pot to the planned pose."""
     import numpy as np
 
     from gfc import geometry as gm
@@ -54,7 +54,7 @@ def test_two_arm_carry_goes_to_the_planned_object_pose():
         X_goal = gm.make(gm.position(X_WO) + np.array([0, 0, 0.05]),
                          gm.rot_z(w.scene.info["target_yaw"]))
         targets = {a: gm.inverse(w.X_WB[a]) @ X_goal @ g for a, g in grasps.items()}
-        out = Move.execute_parallel(w, targets, X_WO_goal=X_goal)
+        out = Move.execute_parallel(w, targets, X_EO={a: gm.inverse(g) for a, g in grasps.items()})
         assert out.ok, str(out)
         assert scripted.pot_reorient_done(w)
         dp, _ = gm.pose_distance(w.object_pose("pot"), X_goal)

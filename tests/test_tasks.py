@@ -208,3 +208,32 @@ def test_handover_clearance_ranks_overlapping_grippers_last() -> None:
     samples[giver][:] = gm.pose_to_vec9(X_giver)
     samples[reg.nodes["effect_ee"]] = gm.pose_to_vec9(np.stack([overlap, apart]))
     assert handovers_clear(ct, samples).tolist() == [False, True]
+
+
+@pytest.mark.slow
+def test_hand_set_parameters_execute_pot_reorient() -> None:
+    """Through the planner's execution path, a two-arm carry reads its move targets with the
+    grasps the plan assumed (the pick actions), and reaches the goal yaw."""
+    from gfc.eval.execute import execute_plan
+    from gfc.skills.scripted import pot_handle_grasp
+
+    task = load_task(task_path("pot_reorient"))
+    scene = make_task_scene("pot_reorient", 1)
+    ct = compile_task(task, scene, StubLibrary())
+    sample = {n: np.zeros(ct.graph.nodes[n].dim) for n in ct.graph.free_nodes()}
+    X_OG = {"left": pot_handle_grasp("+"), "right": pot_handle_grasp("-")}
+    X_W_pot = next(o.X_WO for o in scene.objects if o.name == "pot")
+    X_goal = gm.make(gm.position(X_W_pot) + np.array([0, 0, 0.15]),
+                     gm.rot_z(scene.info["target_yaw"]))
+    (picks, moves) = ct.bindings
+    for b in picks:
+        sample[b.action] = gm.pose_to_vec9(X_OG[b.call.arm])
+        sample[b.nodes["effect_obj"]] = gm.pose_to_vec9(X_W_pot)
+        sample[b.nodes["effect_ee"]] = gm.pose_to_vec9(X_W_pot @ X_OG[b.call.arm])
+    for b in moves:
+        sample[b.action] = gm.pose_to_vec9(X_goal @ X_OG[b.call.arm])   # X_WE, world
+    poses = {}
+    ex = execute_plan(ct, sample, on_step=lambda k, w: poses.update({k: w.object_pose("pot")}))
+    assert [s.status for s in ex.steps] == ["success"] * 2, ex.steps
+    assert ex.goal_reached and ex.success
+    assert gm.pose_distance(poses[2], X_goal)[0] < 0.03   # where the plan put it

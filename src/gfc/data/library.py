@@ -32,8 +32,6 @@ MANIFEST = "manifest.json"
 #: 8000 steps gets close to the data (bench/bench_library.py measures it)
 NETWORK = "GFC-S"
 TRAIN_STEPS = 8000
-#: further TrainConfig settings of the shipped library
-TRAIN_OPTIONS: dict[str, Any] = {}
 
 
 @dataclass
@@ -153,7 +151,7 @@ def build_model(name: str, data_root: str, lib_root: str, work_root: str, steps:
     work = Path(work_root) / name
     t0 = time.perf_counter()
     res = train_model(np.asarray(x, dtype=np.float32), sig,
-                      config=TrainConfig(**{**TRAIN_OPTIONS, **(options or {}), "steps": steps,
+                      config=TrainConfig(**{**(options or {}), "steps": steps,
                                             "network": network, "seed": seed,
                                             "checkpoint_every": 0}),
                       out=work, data_info={"data_manifest_sha256": data_hash})
@@ -221,18 +219,18 @@ def train_library(names: list[str], data_root: str | Path, lib_root: str | Path,
                 entries[e["name"]] = e
                 bar.update(1)
                 bar.set_postfix_str(f"{e['name']} {e['train_seconds']:.0f}s")
-                write_manifest(lib_root, list(entries.values()), _info(network, steps, seed))
+                write_manifest(lib_root, list(entries.values()), _info(seed))
         finally:
             bar.close()
-    info = _info(network, steps, seed)
+    info = _info(seed)
     info["last_build_seconds"] = round(time.perf_counter() - t0, 1)
     return write_manifest(lib_root, list(entries.values()), info)
 
 
-def _info(network: str, steps: int, seed: int) -> dict[str, Any]:
+def _info(seed: int) -> dict[str, Any]:
+    """The manifest's header (write_manifest adds the networks and steps of its entries)."""
     from gfc.version import __version__
 
     return {"format": "gfc-skill-library", "format_version": 1, "gfc_version": __version__,
             "frame": "every pose in the acting arm's base frame B, as gfc.geometry.pose_to_vec9",
-            "weights_dtype": "float16", "network": network, "train_steps": steps,
-            "train_seed": seed}
+            "weights_dtype": "float16", "train_seed": seed}

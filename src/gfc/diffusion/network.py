@@ -220,6 +220,7 @@ class ScoreNet(nn.Module):
             raise ValueError(f"unknown preconditioning {preconditioning!r}; known: "
                              f"{', '.join(PRECONDITIONINGS)}")
         self.preconditioning = preconditioning
+        self._c_out_sigma = preconditioning == PRECONDITIONING   # c_out ∝ σ, else ∝ σ_data
         offsets = [0]
         for d in self.node_dims:
             offsets.append(offsets[-1] + d)
@@ -288,8 +289,7 @@ class ScoreNet(nn.Module):
         return Conditioning(
             c_in=c_in,
             c_skip=s / s2,                                                   # (B, 1)
-            c_out=(s if self.preconditioning == PRECONDITIONING else self.sigma_data)
-            * c_in,                                                          # (B, 1)
+            c_out=(s if self._c_out_sigma else self.sigma_data) * c_in,      # (B, 1)
             blocks=tuple(block.modulation(c) for block in self.blocks),
             final=self.final_layer.modulation(c),
         )

@@ -90,37 +90,17 @@ def _execute_call(world: World, b: StepBinding, sample: dict[str, np.ndarray]) -
     raise AssertionError(f"no executor for {c.skill}")  # the spec parser rejects these
 
 
-def _node_pose(compiled: CompiledTask, sample: dict[str, np.ndarray], name: str) -> np.ndarray:
-    """X_W of a pose node: its sampled value, or its observed one."""
-    v = sample[name] if name in sample else compiled.graph.nodes[name].observed
-    return gm.vec9_to_pose(np.asarray(v, dtype=float))
-
-
-def _carry_goal(compiled: CompiledTask, bs: list[StepBinding], sample: dict[str, np.ndarray],
-                world: World) -> np.ndarray | None:
-    """The object pose a two-arm carry of one object is planned to reach, or None.
-
-    Each arm's target with the grasp the plan gave it (its pre-move gripper and object nodes)
-    implies an object pose; the two must agree (the plan's rigid-carry factor). The executor
-    then carries the object there keeping the grasps it actually has, which may have shifted
-    in the hands since the plan was made.
-    """
-    from gfc.skills.base import fail1
-    from gfc.skills.move import RIGID_POS_TOL, RIGID_ROT_TOL
-
-    goals = []
+def _planned_grasps(compiled: CompiledTask, bs: list[StepBinding],
+                    sample: dict[str, np.ndarray]) -> dict[str, np.ndarray] | None:
+    """X_EO per arm as the plan has it before a two-arm move (its pre-move gripper and object
+    nodes), or None if a move does not read both."""
+    out = {}
     for b in bs:
         if "pre_obj" not in b.nodes or "pre_ee" not in b.nodes:
             return None
-        X_EO_plan = gm.inverse(_node_pose(compiled, sample, b.nodes["pre_ee"])) \
-            @ _node_pose(compiled, sample, b.nodes["pre_obj"])
-        X_WE = world.X_WB[b.call.arm] @ params_of(b, sample[b.action], world)
-        goals.append(X_WE @ X_EO_plan)
-    dp, dr = gm.pose_distance(goals[0], goals[1])
-    if dp > RIGID_POS_TOL or dr > RIGID_ROT_TOL:
-        raise fail1(f"the two move targets break the planned grasp transform "
-                    f"({dp * 100:.1f} cm, {dr:.2f} rad)")
-    return goals[0]
+        out[b.call.arm] = gm.inverse(compiled.node_pose(b.nodes["pre_ee"], sample)) \
+            @ compiled.node_pose(b.nodes["pre_obj"], sample)
+    return out
 
 
 def _execute_step(world: World, bs: list[StepBinding], sample: dict[str, np.ndarray],
@@ -134,18 +114,10 @@ def _execute_step(world: World, bs: list[StepBinding], sample: dict[str, np.ndar
                                                   params_of(b, sample[b.action], world))
                                      for b in bs})
     if len(bs) == 2 and skills == {"move"}:
-        targets = {b.call.arm: params_of(b, sample[b.action], world) for b in bs}
-        held = {world.held[b.call.arm].obj if world.held[b.call.arm] else None for b in bs}
-        if compiled is not None and len(held) == 1 and None not in held:
-            from gfc.skills.base import Failure
-
-            try:
-                goal = _carry_goal(compiled, bs, sample, world)
-            except Failure as f:
-                return SkillOutcome("move", f.status, f.reason)
-            if goal is not None:
-                return Move.execute_parallel(world, targets, X_WO_goal=goal)
-        return Move.execute_parallel(world, targets)
+        # a carry reads its targets with the grasps the plan assumed, not the measured ones
+        grasps = _planned_grasps(compiled, bs, sample) if compiled is not None else None
+        return Move.execute_parallel(world, {b.call.arm: params_of(b, sample[b.action], world)
+                                             for b in bs}, X_EO=grasps)
     out = None
     for b in bs:
         out = _execute_call(world, b, sample)

@@ -66,27 +66,19 @@ def handovers_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> n
     """(N,) bool: at every hand-over of the plan, the receiving grasp's gripper keeps clear of
     the giving gripper (:func:`gfc.skills.regrasp.grippers_clear`; geometry of the sampled
     nodes only, no simulator)."""
-    from gfc import geometry as gm
     from gfc.skills.regrasp import grippers_clear
 
     n = next(iter(samples.values())).shape[0]
     ok = np.ones(n, dtype=bool)
-    nodes = compiled.graph.nodes
-
-    def pose(name: str, i: int) -> np.ndarray:
-        v = samples[name][i] if name in samples else nodes[name].observed
-        return gm.vec9_to_pose(np.asarray(v, dtype=float))
-
     for k, bs in enumerate(compiled.bindings):
         for b in bs:
             if b.call.skill != "regrasp" or "effect_ee" not in b.nodes:
                 continue
             giver = "right" if b.call.arm == "left" else "left"
-            giver_node = compiled.versions[k][f"ee({giver})"]
-            for i in range(n):
-                if ok[i] and not grippers_clear(pose(b.nodes["effect_ee"], i),
-                                                pose(giver_node, i)):
-                    ok[i] = False
+            X_recv = np.broadcast_to(compiled.node_pose(b.nodes["effect_ee"], samples), (n, 4, 4))
+            X_give = np.broadcast_to(
+                compiled.node_pose(compiled.versions[k][f"ee({giver})"], samples), (n, 4, 4))
+            ok &= [grippers_clear(X_recv[i], X_give[i]) for i in range(n)]
     return ok
 
 

@@ -70,12 +70,13 @@ class Move(Skill):
 
     @staticmethod
     def execute_parallel(world: World, targets: dict[str, Array],
-                         X_WO_goal: Array | None = None) -> SkillOutcome:
+                         X_EO: dict[str, Array] | None = None) -> SkillOutcome:
         """Two Moves in one step: ``targets`` maps arm -> X_BE.
 
-        Both arms holding one object carry it rigidly. Its goal is ``X_WO_goal`` when the
-        caller knows the planned object pose (the targets were then checked against the grasps
-        the plan assumed); otherwise the targets with the grasps as measured now must agree.
+        Both arms holding one object carry it rigidly: each target, read with its arm's grasp
+        (``X_EO``: the object in the gripper frame — the grasps a plan assumed — or, if not
+        given, the grasps as measured now), implies an object goal; the two must agree, and
+        the object is carried there with the grasps the hands actually hold.
         """
         def body() -> str:
             arms = tuple(targets)
@@ -91,11 +92,9 @@ class Move(Skill):
             a0, a1 = arms
             h0, h1 = world.held[a0], world.held[a1]
             assert h0 is not None and h1 is not None
-            if X_WO_goal is not None:
-                carry_dual(world, (a0, a1), np.asarray(X_WO_goal, dtype=float))
-                return ""
-            goal = X_WE[a0] @ h0.X_EO
-            dp, dr = gm.pose_distance(goal, X_WE[a1] @ h1.X_EO)
+            grasp = X_EO or {a0: h0.X_EO, a1: h1.X_EO}
+            goal = X_WE[a0] @ grasp[a0]
+            dp, dr = gm.pose_distance(goal, X_WE[a1] @ grasp[a1])
             if dp > RIGID_POS_TOL or dr > RIGID_ROT_TOL:
                 raise fail1(f"the two move targets break the rigid grasp transform "
                             f"({dp * 100:.1f} cm, {dr:.2f} rad)")

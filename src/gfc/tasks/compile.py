@@ -120,6 +120,12 @@ class CompiledTask:
     versions: list[dict[str, str]]     # after step k (0 = initial): "obj" / "ee(arm)" -> node
     holders: list[dict[str, str | None]] = field(default_factory=list)
 
+    def node_pose(self, name: str, sample: dict[str, np.ndarray]) -> np.ndarray:
+        """X_W of a pose node: its sampled value(s) — ``sample[name]`` (9,) or (N, 9) — or its
+        observed value; (4, 4) or (N, 4, 4)."""
+        v = sample[name] if name in sample else self.graph.nodes[name].observed
+        return gm.vec9_to_pose(np.asarray(v, dtype=float))
+
     def node_at(self, ref: NodeRef) -> str:
         k = len(self.versions) - 1 if ref.step == "end" else int(ref.step)
         key = f"ee({ref.arm})" if ref.arm else str(ref.obj)
