@@ -166,3 +166,44 @@ def test_denoise_moves_samples_to_the_tweedie_estimate() -> None:
     # the observed noise draw differs from zero by σ_min·ε, a second-order effect here
     np.testing.assert_allclose(got, expect, atol=2e-4)
     assert not np.allclose(got, x.numpy(), atol=1e-6)
+
+
+def test_read_only_nodes_condition_a_spatial_factor_without_moving() -> None:
+    """A spatial factor's ``reads`` nodes get no score from it, in the closed-form gradient
+    and in the batched autograd path alike; the other nodes get the full score."""
+    from gfc.compose.analytic import QuadraticEnergy
+    from gfc.compose.spatial import MinDistance
+    from gfc.errors import SpecError
+    from gfc.graph import FactorGraph, SpatialFactor
+
+    def graph(spatial: list[SpatialFactor]) -> FactorGraph:
+        g = load_graph({"nodes": {n: {"dim": 9} for n in "abcd"}, "temporal": [
+            {"name": "t", "nodes": list("abcd"), "model": {
+                "kind": "gaussian", "mean": [0.0] * 36, "cov": np.eye(36).tolist()}}]})
+        g.spatial.extend(spatial)
+        return g
+
+    def field_for(reads: tuple[str, ...]) -> tuple[torch.Tensor, Any]:
+        g = graph([
+            SpatialFactor("q", ("a", "b"), QuadraticEnergy(np.zeros(9), 9), 10.0, reads=reads),
+            SpatialFactor("m1", ("c", "d"), MinDistance(0.5, planar=False), 10.0,
+                          reads=("c",) if reads else ()),
+            SpatialFactor("m2", ("d", "c"), MinDistance(0.5, planar=False), 10.0)])
+        layout = g.compile()
+        x = torch.linspace(-0.3, 0.4, layout.free_dim, dtype=layout.dtype)[None]
+        f = ComposedField(layout)
+        return f.spatial_score(f.full(x, 0.0), 0.0), layout
+
+    full, layout = field_for(())
+    ro, _ = field_for(("a",))
+    s = layout.slices
+    assert full[0, s["a"]].abs().sum() > 0 and full[0, s["c"]].abs().sum() > 0
+    assert torch.all(ro[0, s["a"]] == 0)
+    assert torch.allclose(ro[0, s["b"]], full[0, s["b"]])
+    assert torch.allclose(ro[0, s["d"]], full[0, s["d"]])
+    # c is read-only in m1 but moved by m2 (the same energy, batched together with m1)
+    m2_only = full[0, s["c"]] / 2   # m1 and m2 give c the same score (the energy is symmetric)
+    assert torch.allclose(ro[0, s["c"]], m2_only, atol=1e-6)
+    with pytest.raises(SpecError, match="reads"):
+        graph([SpatialFactor("q", ("a", "b"), QuadraticEnergy(np.zeros(9), 9), 1.0,
+                             reads=("z",))]).compile()

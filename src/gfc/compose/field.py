@@ -33,7 +33,8 @@ def _energy_key(term: SpatialTerm) -> tuple[object, ...]:
         if isinstance(v, torch.Tensor):
             v = (tuple(v.shape), tuple(v.detach().reshape(-1).tolist()))
         params.append((k, repr(v)))
-    return (type(e), tuple(params), int(term.idx.numel()))
+    moves = None if term.moves is None else tuple(term.moves.tolist())
+    return (type(e), tuple(params), int(term.idx.numel()), moves)
 
 
 def batched_terms(terms: list[SpatialTerm]) -> list[tuple[SpatialTerm, list[int]]]:
@@ -101,7 +102,10 @@ class ComposedField:
             w = annealed_weight(term.weight, sigma, len(term.energy.node_dims))
             grad = getattr(term.energy, "grad", None)
             if grad is not None:
-                out.index_add_(1, term.idx, -w * grad(xf[:, term.idx]))
+                g = grad(xf[:, term.idx])
+                if term.moves is not None:
+                    g = g * term.moves.to(g.dtype)
+                out.index_add_(1, term.idx, -w * g)
             else:
                 auto.append((term, w))
         if auto:
@@ -113,6 +117,9 @@ class ComposedField:
                 for rep, members, idx in self._batched([t for t, _ in auto]):
                     T, D = idx.shape
                     xs = xg[:, idx.reshape(-1)].reshape(N, T, D).transpose(0, 1)  # (T, N, D)
+                    if rep.moves is not None:   # read-only coordinates: no gradient
+                        m = rep.moves.to(xs.dtype)
+                        xs = m * xs + (1 - m) * xs.detach()
                     e = rep.energy.energy(xs.reshape(T * N, D)).reshape(T, N)
                     w = torch.tensor([ws[i] for i in members], dtype=xg.dtype)
                     total = total + (w[:, None] * e).sum()

@@ -70,10 +70,15 @@ class TemporalFactor:
 
 @dataclass(frozen=True)
 class SpatialFactor:
+    """An energy over ``nodes``. Nodes in ``reads`` condition the factor but are not moved by
+    it (its gradient on them is dropped): a carried object follows the grasp the pick chose,
+    and the pick's grasp does not bend to the carry."""
+
     name: str
     nodes: tuple[str, ...]
     energy: SpatialEnergy
     weight: float
+    reads: tuple[str, ...] = ()
 
 
 @dataclass
@@ -125,6 +130,10 @@ class FactorGraph:
                 entry = f"{kind} {f.name!r}"
                 _check_nodes(self, f.nodes, f.model.node_dims if isinstance(f, TemporalFactor)
                              else f.energy.node_dims, src, entry)
+                stray = [n for n in getattr(f, "reads", ()) if n not in f.nodes]
+                if stray:
+                    raise SpecError(f"reads {stray} are not among the factor's nodes "
+                                    f"{list(f.nodes)}", file=src, entry=entry)
         produced: dict[str, str] = {}
         for f in self.temporal:
             entry = f"temporal {f.name!r}"
@@ -230,6 +239,8 @@ class SpatialTerm:
     weight: float
     idx: torch.Tensor            # (D,) positions in the full vector
     goal: bool
+    moves: torch.Tensor | None = None   # (D,) 1 where the factor moves the coordinate, 0 where
+                                        # it only reads it; None: it moves all of them
 
 
 @dataclass
@@ -281,8 +292,14 @@ class Layout:
                 t = torch.tensor(np.stack(ts), dtype=dtype)
             groups.append(ModelGroup(fs[0].model, [f.name for f in fs], idx, Q, t))
 
+        def moves(f: SpatialFactor) -> torch.Tensor | None:
+            if not f.reads:
+                return None
+            return torch.tensor([0.0 if n in f.reads else 1.0 for n in f.nodes
+                                 for _ in range(graph.nodes[n].dim)], dtype=dtype)
+
         spatial = [SpatialTerm(f.name, f.energy, float(f.weight),
-                               torch.tensor(positions(f.nodes), dtype=torch.long), goal)
+                               torch.tensor(positions(f.nodes), dtype=torch.long), goal, moves(f))
                    for fs, goal in ((graph.spatial, False), (graph.goal, True)) for f in fs]
 
         comp = torch.ones(dim, dtype=dtype)
