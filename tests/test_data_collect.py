@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from gfc import geometry as gm
-from gfc.data.collect import CRASH_ENV, collect, regrasp_rows, training_matrix
+from gfc.data.collect import CRASH_ENV, collect, training_matrix
 from gfc.data.episodes import chunk_seed, run_chunk
 from gfc.data.models import ModelKey, all_models, find_models, model_by_name
 from gfc.data.store import ModelStore
@@ -58,7 +58,8 @@ def test_catalogue_signatures():
         "pre_obj", "pre_ee", "action", "effect_obj", "effect_ee")
     assert model_by_name("place_hammer_hammer_box").node_names == (
         "pre_obj", "pre_ee", "pre_target", "action", "effect_obj", "effect_ee")
-    assert model_by_name("regrasp_hammer").node_names == ("pre_obj", "action", "effect_ee")
+    assert model_by_name("regrasp_hammer").node_names == (
+        "pre_obj", "pre_other_ee", "action", "effect_ee")
     push = model_by_name("push_cube")
     assert push.node_dims == (9, 9, 9, 4, 9, 9, 9)
     with pytest.raises(GFCError, match="unknown skill"):
@@ -132,19 +133,7 @@ def test_process_killed_resumes_without_loss_or_duplicates(tmp_path: Path,
     _same(_dataset(root), reference)
 
 
-def test_regrasp_rows_follow_s5():
-    rng = np.random.default_rng(0)
-    q1 = np.stack([gm.make(rng.normal(size=3) * 0.05, gm.rot_z(a) @ gm.rot_x(np.pi))
-                   for a in rng.uniform(-3, 3, 4)])
-    q2 = np.stack([gm.make((0.5, 0.1 * i, 0.3), gm.rot_z(0.3 * i)) for i in range(4)])
-    rows = regrasp_rows({"grasp": gm.pose_to_vec9(q1), "node/effect_ee": gm.pose_to_vec9(q2)})
-    assert rows.shape == (4, 27)
-    X_BO = gm.vec9_to_pose(rows[:, :9])
-    np.testing.assert_allclose(X_BO @ q1, q2, atol=1e-9)
-    np.testing.assert_allclose(rows[:, 9:18], gm.pose_to_vec9(q1), atol=1e-12)
-
-
-@pytest.mark.parametrize("name", ["move_cube", "place_cube_box", "pull_cube"])
+@pytest.mark.parametrize("name", ["move_cube", "place_cube_box", "pull_cube", "regrasp_hammer"])
 def test_every_collector_kind_runs(name: str):
     key: ModelKey = model_by_name(name)
     res = run_chunk(key, 0, chunk_seed(0, name, 0), 2)

@@ -42,3 +42,78 @@ def test_lid_covers_box_only_centred_and_aligned() -> None:
     assert not pr.covers("lid", on @ gm.make(R=gm.rot_z(0.5)), "hammer_box", X_box)
     assert not pr.covers("lid", on @ gm.make((0, 0, -0.03)), "hammer_box", X_box)
     assert not pr.in_box("lid", on, "hammer_box", X_box)
+
+
+def _e(energy, *poses: np.ndarray) -> float:
+    import torch
+
+    x = torch.tensor(np.concatenate([gm.pose_to_vec9(X) for X in poses])[None])
+    return float(energy.energy(x)[0])
+
+
+def test_gripper_clear_energy_matches_the_geometry() -> None:
+    """GripperClear is zero where the object keeps clear of the gripper boxes and positive
+    where it reaches in, deep inside included; gripper against gripper agrees with the
+    box test of grippers_clear."""
+    from gfc.compose.spatial import GripperClear
+    from gfc.sim.objects import KINDS
+    from gfc.skills.regrasp import GRIPPER_BOXES_E, gripper_spheres_E
+
+    X_WE = gm.make((0.5, 0.0, 0.3), gm.rot_x(np.pi))     # pointing down
+    mug = GripperClear(GRIPPER_BOXES_E, KINDS["mug_pink"].clearance_spheres_O(), 0.01)
+    far = gm.make((0.5, 0.4, 0.0))
+    assert _e(mug, X_WE, far) == 0.0
+    top = float(KINDS["mug_pink"].aabb_O()[1][2])
+    tips = 0.3 - 0.011                                    # the fingertips' lowest point
+    gap = gm.make((0.5, 0.0, tips - top - 0.02))          # the rim 2 cm under the fingertips
+    touching = gm.make((0.5, 0.0, tips - top - 0.005))    # within the 1 cm margin
+    inside = gm.make((0.5, 0.0, tips - top + 0.04))       # the fingers deep in the mug
+    assert _e(mug, X_WE, gap) == 0.0
+    assert 0.0 < _e(mug, X_WE, touching) < _e(mug, X_WE, inside)
+    hand = GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), 0.01)
+    overlap = X_WE @ gm.make((0.0, 0.05, 0.0))
+    apart = X_WE @ gm.make((0.0, 0.0, 0.15), gm.rot_x(np.pi))
+    assert not grippers_clear(X_WE, overlap) and grippers_clear(X_WE, apart)
+    assert _e(hand, X_WE, overlap) > 0.0 and _e(hand, X_WE, apart) == 0.0
+
+
+def test_spheres_cover_the_object() -> None:
+    """Every corner of every part lies inside some clearance sphere."""
+    from gfc.sim.objects import KINDS
+
+    for kind in ("mug_pink", "hammer", "cube", "pot", "nail"):
+        k = KINDS[kind]
+        spheres = k.clearance_spheres_O()
+        C = np.array([c for c, _ in spheres])
+        r = np.array([rr for _, rr in spheres])
+        for part in k.parts:
+            if part.shape != "box":
+                continue
+            X = k.part_pose_O(part)
+            h = np.asarray(part.size) / 2
+            for s in np.ndindex(2, 2, 2):
+                corner = X[:3, :3] @ (h * (2 * np.asarray(s) - 1)) + X[:3, 3]
+                assert (np.linalg.norm(C - corner, axis=1) <= r + 1e-9).any(), (kind, part)
+
+
+def test_pour_family_is_a_ring_beside_the_target() -> None:
+    from gfc.sim.objects import KINDS
+    from gfc.tasks.compile import POUR_BESIDE, POUR_HEIGHT, pour_aligned
+
+    e = pour_aligned("mug_green", "mug_pink")
+    op_d = KINDS["mug_green"].point_O("opening")
+    op_s = KINDS["mug_pink"].point_O("opening")
+    X_d = gm.make((0.5, 0.0, 0.2))
+
+    def source(dx: float, dy: float, tilt: float = 0.0) -> np.ndarray:
+        R = gm.rot_x(tilt)
+        return gm.make(X_d[:3, 3] + op_d + np.array([dx, dy, POUR_HEIGHT]) - R @ op_s, R)
+
+    mid = sum(POUR_BESIDE) / 2
+    for ang in np.linspace(0, 2 * np.pi, 5):                 # any direction
+        assert _e(e, X_d, source(mid * np.cos(ang), mid * np.sin(ang))) < 1e-9
+    assert _e(e, X_d, source(0.0, 0.0)) > 0.0                # straight above: not a member
+    assert _e(e, X_d, source(0.0, POUR_BESIDE[1] + 0.03)) > 0.0
+    assert _e(e, X_d, source(mid, 0.0, tilt=0.4)) > 0.0      # the source tilted
+    tilted_target = gm.make(X_d[:3, 3], gm.rot_x(0.4))
+    assert _e(e, tilted_target, source(mid, 0.0)) > 0.0      # the target tilted

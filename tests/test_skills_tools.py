@@ -67,7 +67,8 @@ def _pour_world() -> World:
     return w
 
 
-@pytest.mark.parametrize("offset, expect", [(0.0, Status.SUCCESS), (0.25, Status.TYPE1)])
+@pytest.mark.parametrize("offset, expect", [(0.0, Status.SUCCESS), (0.05, Status.SUCCESS),
+                                            (0.25, Status.TYPE1)])
 def test_pour(offset, expect):
     with _pour_world() as w:
         op = KINDS["mug_pink"].point_O("opening")

@@ -4,6 +4,7 @@ hand-set plan parameters execute through the same path the planner's samples tak
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -195,19 +196,34 @@ def test_polish_makes_rigid_constraints_exact() -> None:
 def test_handover_clearance_ranks_overlapping_grippers_last() -> None:
     from gfc.eval.planner import handovers_clear
 
+    X_giver = gm.make((0.5, 0.0, 0.3), gm.rot_x(np.pi))
+    overlap = X_giver @ gm.make((0.0, 0.05, 0.0))                 # side by side, hands touch
+    apart = X_giver @ gm.make((0.0, 0.0, 0.15), gm.rot_x(np.pi))  # facing, 15 cm apart
+    X_WO = gm.make((0.5, 0.0, 0.25), gm.rot_z(0.3))               # the object between them
+
+    def free(ct: Any) -> dict[str, np.ndarray]:
+        return {n: np.zeros((2, ct.graph.nodes[n].dim)) for n in ct.graph.nodes
+                if ct.graph.nodes[n].observed is None}
+
+    # a hand-over: the receiving grasp on the object as the giver holds it
     task = load_task(task_path("hammer_place"))
     ct = compile_task(task, make_task_scene(task.scene, 0), StubLibrary())
     reg = next(b for bs in ct.bindings for b in bs if b.call.skill == "regrasp")
     k = next(i for i, bs in enumerate(ct.bindings) if reg in bs)
-    giver = ct.versions[k]["ee(left)"]
-    X_giver = gm.make((0.5, 0.0, 0.3), gm.rot_x(np.pi))
-    overlap = X_giver @ gm.make((0.0, 0.05, 0.0))                 # side by side, hands touch
-    apart = X_giver @ gm.make((0.0, 0.0, 0.15), gm.rot_x(np.pi))  # facing, 15 cm apart
-    samples = {n: np.zeros((2, ct.graph.nodes[n].dim)) for n in ct.graph.nodes
-               if ct.graph.nodes[n].observed is None}
-    samples[giver][:] = gm.pose_to_vec9(X_giver)
-    samples[reg.nodes["effect_ee"]] = gm.pose_to_vec9(np.stack([overlap, apart]))
+    samples = free(ct)
+    samples[ct.versions[k]["ee(left)"]][:] = gm.pose_to_vec9(X_giver)
+    samples[reg.nodes["pre_obj"]][:] = gm.pose_to_vec9(X_WO)
+    samples[str(reg.action)] = gm.pose_to_vec9(gm.inverse(X_WO) @ np.stack([overlap, apart]))
     assert handovers_clear(ct, samples).tolist() == [False, True]
+    # a two-handed pick: the two grasps on the (observed) pot
+    pot = load_task(task_path("pot_reorient"))
+    cp = compile_task(pot, make_task_scene(pot.scene, 0), StubLibrary())
+    X_pot = cp.scene.object("pot").X_WO
+    acts = [str(b.action) for b in cp.bindings[0]]
+    samples = free(cp)
+    samples[acts[0]][:] = gm.pose_to_vec9(gm.inverse(X_pot) @ X_giver)
+    samples[acts[1]] = gm.pose_to_vec9(gm.inverse(X_pot) @ np.stack([overlap, apart]))
+    assert handovers_clear(cp, samples).tolist() == [False, True]
 
 
 @pytest.mark.slow

@@ -240,3 +240,17 @@ def boxes_overlap(X_WA: ArrayLike, half_A: ArrayLike, X_WB: ArrayLike, half_B: A
         if abs(float(d @ u)) > rA + rB:
             return False
     return True
+
+
+def spheres_covering_box(X: Array, extents: ArrayLike, cell: float = 0.02
+                         ) -> list[tuple[Array, float]]:
+    """Spheres (centre, radius) that cover a box of full ``extents`` at pose X: the box cut
+    into a grid of cells at least ``cell`` (or its thinnest side) wide, one circumscribing
+    sphere per cell."""
+    e = np.asarray(extents, dtype=float)
+    side = max(float(e.min()), cell)
+    n = np.maximum(1, np.ceil(e / side - 1e-9)).astype(int)
+    step = e / n
+    r = float(np.linalg.norm(step) / 2)
+    return [(X[:3, :3] @ (-e / 2 + step * (np.asarray(i) + 0.5)) + X[:3, 3], r)
+            for i in np.ndindex(*n)]

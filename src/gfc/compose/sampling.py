@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -73,20 +74,28 @@ def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler
 
 
 def polish(layout: Layout, samples: dict[str, np.ndarray], *, steps: int = 300,
-           max_step: float = 0.005, min_weight: float = 0.0) -> dict[str, np.ndarray]:
+           max_step: float = 0.05, min_weight: float = 0.0,
+           equal: bool = False, goals: bool = False, momentum: float = 0.9
+           ) -> dict[str, np.ndarray]:
     """Gradient steps on the spatial (non-goal) energies alone, at full weight (σ = 0).
 
     The sampler's annealing caps a spatial factor's weight at about 1/(n σ_min²), so rigid-body
     facts (a grasp kept while carrying, two grippers on one object) end up only as exact as the
     skill models let them be. A plan to be executed needs them exact, so the planner projects
     its samples onto them: no simulator involved, and nothing moves where no constraint acts.
-    Each step moves a candidate by at most ``max_step`` (normalised units; 2.5 mm). Only
-    factors of weight >= ``min_weight`` take part (the hard ones; soft preferences such as
-    clearances stay the sampler's business, weighed against the skill models).
+    Each step moves a candidate by at most ``max_step`` (normalised units; 2.5 cm). Only
+    factors of weight >= ``min_weight`` take part. ``equal``: every one of them at the
+    heaviest one's weight (all are facts the plan must meet exactly, whatever weight the
+    sampler gave them against the skill models). ``goals``: the goal factors take part too, whatever
+    their weight.
     """
-    terms = [t for t in layout.spatial if not t.goal and t.weight >= min_weight]
+    terms = [t for t in layout.spatial
+             if (goals and t.goal) or (not t.goal and t.weight >= min_weight)]
     if not terms or steps <= 0:
         return samples
+    if equal:
+        top = max(t.weight for t in terms)
+        terms = [dataclasses.replace(t, weight=top) for t in terms]
     free = layout.free_slices()
     n = next(iter(samples.values())).shape[0]
     x = torch.zeros(n, layout.free_dim, dtype=layout.dtype)
@@ -94,12 +103,14 @@ def polish(layout: Layout, samples: dict[str, np.ndarray], *, steps: int = 300,
         x[:, sl] = torch.as_tensor(samples[name], dtype=layout.dtype)
     field = ComposedField(layout)
     eta = 0.05 / max(t.weight for t in terms)
+    v = torch.zeros_like(x)
     with torch.no_grad():
-        for _ in range(steps):
+        for _ in range(steps):   # heavy-ball steps: the chained constraints are ill-conditioned
             xf = field.full(x, 0.0)
-            dx = eta * field.spatial_score(xf, 0.0, goals=False, terms=terms)[:, layout.free_idx]
-            norm = dx.norm(dim=-1, keepdim=True)
-            x = x + dx * (max_step / norm.clamp_min(max_step)).clamp(max=1.0)
+            v = momentum * v + eta * field.spatial_score(xf, 0.0, terms=terms)[:, layout.free_idx]
+            norm = v.norm(dim=-1, keepdim=True)
+            v = v * (max_step / norm.clamp_min(max_step)).clamp(max=1.0)
+            x = x + v
     return layout.split(x)
 
 

@@ -69,11 +69,17 @@ class PointOffset(_PoseEnergy):
     def __init__(self, point_a: Sequence[float], point_b: Sequence[float],
                  offset: Sequence[float], *, dir_b: Sequence[float] | None = None,
                  target_dir: Sequence[float] | None = None, rot_weight: float = 1.0,
-                 slack: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+                 slack: Sequence[float] = (0.0, 0.0, 0.0),
+                 ring: tuple[float, float] | None = None,
+                 dir_a: Sequence[float] | None = None) -> None:
         super().__init__()
+        self.dir_a = dir_a   # A's direction along world +z too (the target mug upright)
         self.point_a, self.point_b, self.offset = point_a, point_b, offset
         self.dir_b, self.target_dir, self.rot_weight = dir_b, target_dir, rot_weight
         self.slack = slack   # per-axis dead zone (m): members of the family within it cost 0
+        #: (lo, hi) m: the horizontal offset may point anywhere, its length within [lo, hi]
+        #: (then ``offset`` and ``slack`` act on the height only)
+        self.ring = ring
 
     def energy(self, x: torch.Tensor) -> torch.Tensor:
         (pa, Ra), (pb, Rb) = self.poses(x)
@@ -82,10 +88,18 @@ class PointOffset(_PoseEnergy):
         delta = fb - fa - _t(self.offset, x)
         slack = _t(self.slack, x)
         delta = torch.sign(delta) * (delta.abs() - slack).clamp_min(0.0)
+        if self.ring is not None:
+            rho = ((fb - fa)[:, :2].square().sum(-1) + 1e-12).sqrt()
+            lo, hi = self.ring
+            out = (lo - rho).clamp_min(0.0) + (rho - hi).clamp_min(0.0)
+            delta = torch.stack([out, torch.zeros_like(out), delta[:, 2]], dim=-1)
         e = _unit_sq(delta)
         if self.dir_b is not None and self.target_dir is not None:
             d = Rb @ _t(self.dir_b, x)
             e = e + self.rot_weight * ((d - _t(self.target_dir, x)) ** 2).sum(-1)
+        if self.dir_a is not None:
+            d = Ra @ _t(self.dir_a, x)
+            e = e + self.rot_weight * ((d - _t((0.0, 0.0, 1.0), x)) ** 2).sum(-1)
         return e
 
 
@@ -178,3 +192,36 @@ class YawUpright(_PoseEnergy):
         target = torch.stack([torch.stack([c, -s, c * 0]), torch.stack([s, c, c * 0]),
                               torch.stack([c * 0, c * 0, c * 0 + 1])]).to(x.dtype)
         return ((R - target) ** 2).sum((-1, -2)) / 8.0
+
+
+class GripperClear(_PoseEnergy):
+    """An open gripper (node A: its grasp-frame pose E) keeps ``margin`` from an object (node
+    B) it does not hold: the squared depth by which any of the object's spheres (centres in
+    the object frame, radii) reaches into any of the gripper's boxes (centres and half extents
+    in E), through the boxes' signed distance, so that a sphere deep inside a box is still
+    pushed out. Nodes: (gripper, object)."""
+
+    n_nodes = 2
+
+    def __init__(self, boxes_E: Sequence[tuple[Sequence[float], Sequence[float]]],
+                 spheres_O: Sequence[tuple[Sequence[float], float]], margin: float = 0.01
+                 ) -> None:
+        super().__init__()
+        self.boxes_E = [(tuple(c), tuple(h)) for c, h in boxes_E]
+        self.spheres_O = [(tuple(c), float(r)) for c, r in spheres_O]
+        self.margin = margin
+
+    def energy(self, x: torch.Tensor) -> torch.Tensor:
+        (pe, Re), (po, Ro) = self.poses(x)
+        c_O = _t([c for c, _ in self.spheres_O], x)                      # (S, 3)
+        r = _t([r for _, r in self.spheres_O], x)                        # (S,)
+        centres_W = po[:, None, :] + torch.einsum("nij,sj->nsi", Ro, c_O)
+        q_E = torch.einsum("nji,nsj->nsi", Re, centres_W - pe[:, None, :])  # (N, S, 3) in E
+        bc = _t([c for c, _ in self.boxes_E], x)                         # (K, 3)
+        bh = _t([h for _, h in self.boxes_E], x)
+        d = (q_E[:, :, None, :] - bc).abs() - bh                         # (N, S, K, 3)
+        outside = (d.clamp_min(0.0).square().sum(-1) + 1e-12).sqrt()
+        inside = d.max(dim=-1).values.clamp_max(0.0)
+        sdf = outside + inside                                           # (N, S, K)
+        depth = (r[None, :, None] + self.margin - sdf).clamp_min(0.0)
+        return ((depth / POS_SCALE) ** 2).sum((-1, -2))

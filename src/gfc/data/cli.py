@@ -14,7 +14,7 @@ DATA_DIR = "out/data"
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("collect", help="collect skill data in the simulator")
-    p.add_argument("skill", help="pick, place, move, push, pull (or 'all')")
+    p.add_argument("skill", help="pick, place, move, regrasp, push, pull (or 'all')")
     p.add_argument("--object", help="one object kind (default: every object of the skill)")
     p.add_argument("--target", help="Place target kind: table, box, hammer_box")
     p.add_argument("--n", type=int, help="successful transitions per model (default per skill)")
@@ -60,9 +60,6 @@ def _keys(skill: str, obj: str | None, target: str | None) -> list[Any]:
 
     if skill == "all":
         return [k for k in all_models() if k.collected]
-    if skill == "regrasp":
-        raise GFCError("regrasp is not collected: it is built from the Pick and Move data "
-                       "(S5); collect pick and move")
     return find_models(skill, obj, target)
 
 

@@ -23,15 +23,15 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from gfc import geometry as gm
 from gfc.data.episodes import ChunkResult, chunk_seed, run_chunk
 from gfc.data.models import ModelKey, model_by_name
 from gfc.data.store import ModelStore
 
 #: successes per model (the issue asks >= 100 Pick, >= 300 Move)
-DEFAULT_TARGETS = {"pick": 100, "move": 300, "place": 60, "push": 60, "pull": 60}
+DEFAULT_TARGETS = {"pick": 100, "move": 300, "place": 60, "push": 60, "pull": 60,
+                   "regrasp": 150}
 #: proposals per chunk (a chunk builds one World, ~0.65 s, and runs these in it)
-ATTEMPTS = {"pick": 30, "move": 30, "place": 12, "push": 16, "pull": 16}
+ATTEMPTS = {"pick": 30, "move": 30, "place": 12, "push": 16, "pull": 16, "regrasp": 16}
 MAX_CHUNKS = 400
 
 #: a test hook: "MODEL:CHUNK:MARKER" makes the worker running that chunk die once (marker file)
@@ -179,30 +179,10 @@ def node_matrix(key: ModelKey, data: dict[str, np.ndarray]) -> np.ndarray:
         len(data["arm"]), -1) for n in key.node_names], axis=1)
 
 
-def regrasp_rows(data: dict[str, np.ndarray]) -> np.ndarray:
-    """ReGrasp transitions from Pick or Move data (S5): an object held with grasp q1 at the
-    gripper pose q2 can be grasped there: pre obj = q2 @ inverse(q1), action q1, effect ee q2."""
-    q1 = gm.vec9_to_pose(np.asarray(data["grasp"]))       # (M, 4, 4) measured X_OG
-    q2 = gm.vec9_to_pose(np.asarray(data["node/effect_ee"]))  # (M, 4, 4) X_BE
-    X_BO = q2 @ np.linalg.inv(q1)
-    return np.concatenate([gm.pose_to_vec9(X_BO), gm.pose_to_vec9(q1), gm.pose_to_vec9(q2)],
-                          axis=1)
-
-
 def training_matrix(key: ModelKey, root: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
-    """A model's training data and its provenance (source stores, counts, hashes)."""
-    if key.collected:
-        st = ModelStore.open(root, key.name)
-        return node_matrix(key, st.load()), {"sources": [st.summary()]}
-    rows, sources = [], []
-    for src in ("pick", "move"):
-        st = ModelStore.open(root, f"{src}_{key.obj}")
-        d = st.load()
-        if len(d.get("arm", [])):
-            rows.append(regrasp_rows(d))
-        sources.append(st.summary())
-    x = np.concatenate(rows) if rows else np.zeros((0, sum(key.node_dims)))
-    return x, {"sources": sources}
+    """A model's training data and its provenance (source store, counts, hashes)."""
+    st = ModelStore.open(root, key.name)
+    return node_matrix(key, st.load()), {"sources": [st.summary()]}
 
 
 def time_left(seconds: float) -> str:

@@ -33,10 +33,17 @@ from gfc.skills.move import Move
 from gfc.skills.pick import Pick, top_grasp
 from gfc.skills.place import Place, covering
 from gfc.skills.push_pull import Pull, Push
+from gfc.skills.regrasp import ReGrasp, grippers_clear
 
 STATUSES = ("success", "type1", "type2", "type3")
 SETUP_PICK_TRIES = 12
 MOVES_PER_GRASP = 5
+#: hand-overs happen over the strip both arms reach (world frame, m; the arms face each other)
+HANDOVER_STRIP_W = ((0.35, -0.12, 0.22), (0.6, 0.12, 0.4))
+HANDOVER_TRIES = 8
+REGRASP_DRAWS = 128
+REGRASP_FACING = 0.0
+REGRASP_MAX_UP = 0.7
 BOX_KINDS = ("box", "hammer_box")
 
 
@@ -254,40 +261,60 @@ def propose_place(world: World, arm: str, obj: str, target: str,
 
 MAX_GRASP_WIDTH = 0.075  # the Panda opens 8 cm
 BROAD_PICK = 0.15  # share of Pick proposals drawn from Pick.propose (anywhere in the bounds)
+#: kinds whose parts are solid, so a grasp may come from below or from the side (a mug's or a
+#: pot's walls are grasped at the rim only)
+SOLID_KINDS = ("cube", "hammer", "nail", "lid", "hook")
+#: extra weight of a part in the choice of where to grasp, on top of its length: a pot is
+#: carried by two hands at its handles (two hands on its rim collide over its centre), and
+#: by length the handles get one grasp in ten
+PART_WEIGHT = {("pot", "handle"): 6.0}
 
 
-def propose_grasp(kind: str, rng: np.random.Generator) -> Array:
+def propose_grasp(kind: str, rng: np.random.Generator, *, sides: bool = False) -> Array:
     """X_OG around the object: a top-down grasp across a graspable part, anywhere along it.
 
     A part is graspable if one horizontal side fits between the fingers; parts are chosen by
-    length (so a hammer's grasps spread over the whole handle, with some on the head); the
+    length (so a hammer's grasps spread over the whole handle, with some on the head) times
+    PART_WEIGHT; the
     fingers close across the narrow side (or either side of a small part), at a random point
-    along the long side, 6 mm to 2.5 cm below the part's top, with a little yaw and tilt noise.
-    A share ``BROAD_PICK`` comes from Pick.propose instead (top-down or sideways, anywhere).
+    along the long side, 6 mm to 2.5 cm inside the face they approach, with a little yaw and
+    tilt noise. ``sides`` (an object held mid-air, at a hand-over): either closing direction,
+    and for SOLID_KINDS the grasp rolled about the part's long axis, to approach from below or
+    from either side. A share
+    ``BROAD_PICK`` comes from Pick.propose instead (top-down or sideways, anywhere).
     """
     k = KINDS[kind]
     parts = [p for p in k.parts if p.shape == "box" and min(p.size[:2]) <= MAX_GRASP_WIDTH]
     if not parts or rng.random() < BROAD_PICK:
         return Pick.propose(kind, rng)
-    w = np.array([max(p.size[:2]) for p in parts])
+    w = np.array([max(p.size[:2]) * PART_WEIGHT.get((kind, p.name.rstrip("+-xyz")), 1.0)
+                  for p in parts])
     part = parts[int(rng.choice(len(parts), p=w / w.sum()))]
     X_OP = k.part_pose_O(part)
     sx, sy, sz = part.size
     axes = [i for i in (0, 1) if part.size[i] <= MAX_GRASP_WIDTH]
     if len(axes) == 2 and rng.random() < 0.7:
         axes = [0 if sx <= sy else 1]
+    if sides:   # another gripper may hold the part: either closing direction
+        axes = [i for i in (0, 1) if part.size[i] <= MAX_GRASP_WIDTH]
     close = int(rng.choice(axes))
     along = 1 - close
+    roll = 0.0
+    if sides and kind in SOLID_KINDS:
+        rolls = [0.0, np.pi] + ([np.pi / 2, -np.pi / 2] if sz <= MAX_GRASP_WIDTH else [])
+        roll = float(rng.choice(rolls)) + rng.normal(0.0, 0.1)
+    face = sz if abs(np.sin(roll)) < 0.5 else part.size[close]   # extent along the approach
     p = np.zeros(3)
     half = max(part.size[along] / 2 - 0.012, 0.0)
     p[along] = rng.uniform(-half, half)
     p[close] = rng.normal(0.0, 0.003)
-    p[2] = sz / 2 - rng.uniform(0.006, max(0.007, min(0.6 * sz, 0.025)))
+    p[2] = face / 2 - rng.uniform(0.006, max(0.007, min(0.6 * face, 0.025)))
     # fingers travel along E's y: along the part's x -> yaw -90°, along its y -> yaw 0
     yaw = (-np.pi / 2 if close == 0 else 0.0) + float(rng.choice([0.0, np.pi])) \
         + rng.normal(0.0, 0.12)
     R_PE = gm.rot_z(yaw) @ gm.rot_x(np.pi) @ gm.rot_y(rng.normal(0.0, 0.08))
-    return X_OP @ gm.make(p, R_PE)
+    R_roll = gm.rot_x(roll) if along == 0 else gm.rot_y(roll)   # about the long axis
+    return X_OP @ gm.make(np.zeros(3), R_roll) @ gm.make(p, R_PE)
 
 
 def propose_hook(cube_B: Array, direction: float, rng: np.random.Generator) -> Array:
@@ -454,15 +481,76 @@ class _Chunk:
                                         "effect_ee": ee_B(w, arm)})
 
 
+    def handover_pose(self, giver: str, obj: str) -> bool:
+        """The giver moves ``obj`` to a pose over the strip both arms reach."""
+        w = self.world
+        for _ in range(HANDOVER_TRIES):
+            X = Move.propose(self.rng)
+            X_WE = gm.make(self.rng.uniform(*HANDOVER_STRIP_W), X[:3, :3])
+            if Move.execute(w, giver, gm.inverse(w.X_WB[giver]) @ X_WE).ok:
+                return True
+            if not self.holds(giver, obj):
+                return False
+        return False
+
+    def propose_regrasp(self, receiver: str, obj: str) -> Array:
+        """A grasp proposal whose open gripper keeps clear of the giver's and that the receiver
+        can reach: approaching from its own side (the approach axis along the horizontal
+        direction from its base to the object by more than REGRASP_FACING) and not steeply
+        upwards. The first of REGRASP_DRAWS that does, else the first clear one, else the last
+        drawn."""
+        w = self.world
+        X_WO, X_WE_giver = w.object_pose(obj), w.ee_pose(w.other(receiver))
+        u = gm.position(X_WO) - w.X_WB[receiver][:3, 3]
+        u[2] = 0.0
+        u /= max(float(np.linalg.norm(u)), 1e-9)
+        clear = None
+        for _ in range(REGRASP_DRAWS):
+            X_OG = propose_grasp(w.kinds[obj], self.rng, sides=True)
+            if grippers_clear(X_WO @ X_OG, X_WE_giver):
+                a_W = X_WO[:3, :3] @ X_OG[:3, 2]          # the approach axis in W
+                if float(a_W @ u) > REGRASP_FACING and a_W[2] < REGRASP_MAX_UP:
+                    return X_OG
+                clear = X_OG if clear is None else clear
+        return clear if clear is not None else X_OG
+
+    def run_regrasp(self, attempts: int) -> None:
+        """Real hand-overs: the giver holds the object over the shared strip, the receiver
+        grasps it with a proposal clear of the giver's gripper, the giver lets go. A success
+        hands the roles over, so the next attempt starts from the object in the other hand."""
+        w, key, obj = self.world, self.key, self.key.obj
+        giver = "left"
+        done = 0
+        while done < attempts:
+            if not self.holds(giver, obj):
+                giver = layout(w, key, self.rng)
+                if not self.setup_pick(giver, obj, self._grasp_sampler(w.kinds[obj])):
+                    done += 1
+                    continue
+            if not self.handover_pose(giver, obj):
+                done += 1
+                continue
+            receiver = w.other(giver)
+            pre = {"pre_obj": obj_B(w, receiver, obj),
+                   "pre_other_ee": vec_B(w, receiver, w.ee_pose(giver))}
+            X_OG = self.propose_regrasp(receiver, obj)
+            o = ReGrasp.execute(w, receiver, obj, X_OG)
+            self.count(o)
+            done += 1
+            if o.ok:
+                self.record(receiver, pre | {"action": gm.pose_to_vec9(X_OG),
+                                             "effect_ee": ee_B(w, receiver)},
+                            self.measured_grasp(receiver))
+                giver = receiver
+
+
 def run_chunk(key: ModelKey, chunk: int, seed: int, attempts: int) -> ChunkResult:
     """Execute ``attempts`` proposals of ``key``'s skill; keep the successful transitions."""
-    if not key.collected:
-        raise ValueError(f"{key.name} is derived from other models' data, not collected")
     t0 = time.perf_counter()
     c = _Chunk(key, chunk, seed)
     try:
         run = {"pick": c.run_pick, "move": c.run_move, "place": c.run_place,
-               "push": c.run_hook, "pull": c.run_hook}[key.skill]
+               "push": c.run_hook, "pull": c.run_hook, "regrasp": c.run_regrasp}[key.skill]
         run(attempts)
     finally:
         c.world.close()

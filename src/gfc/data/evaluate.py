@@ -8,8 +8,8 @@ values and its action (and effects) sampled by the GFC sampler on a one-factor g
 action is executed in the simulator and its outcome recorded. Trials whose setup fails are
 counted apart (``setup_failed``) and not as trials of the model.
 
-ReGrasp's model does not see the giving gripper (S5 builds it from Pick and Move data); the
-first of ``REGRASP_CANDIDATES`` candidates whose gripper boxes are clear of the giving gripper's
+ReGrasp's model sees the giving gripper (pre node ``other_ee``); as the planner does, the first
+of ``REGRASP_CANDIDATES`` candidates whose gripper boxes are clear of the giving gripper's
 (:func:`gfc.skills.regrasp.grippers_clear`, no simulator call) is executed, the first candidate
 if none is.
 """
@@ -95,20 +95,6 @@ def condition_and_sample(model: Any, entry: LibraryEntry, observed: dict[str, Ar
     return {k: np.asarray(v) for k, v in res.samples.items()}
 
 
-def _handover(c: _Chunk, giver: str, obj: str) -> bool:
-    """The giver arm holds ``obj`` over the strip both arms reach (Move proposals there)."""
-    w = c.world
-    for _ in range(8):
-        p_W = c.rng.uniform((0.35, -0.12, 0.22), (0.6, 0.12, 0.4))
-        X = Move.propose(c.rng)
-        X_WE = gm.make(p_W, X[:3, :3])
-        if Move.execute(w, giver, gm.inverse(w.X_WB[giver]) @ X_WE).ok:
-            return True
-        if not c.holds(giver, obj):
-            return False
-    return False
-
-
 def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: int, *,
                    sampler: str = "sde", steps: int = 50,
                    options: dict[str, Any] | None = None, bar: tqdm | None = None) -> ModelResult:
@@ -116,13 +102,12 @@ def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: in
     model = lib.model(entry.skill, entry.object, entry.target)
     out = ModelResult(entry.name, entry.skill, entry.object, entry.target)
     base = seed * 7919 + EVAL_SEED_OFFSET + zlib.crc32(entry.name.encode())
-    build_key = ModelKey("pick", key.obj) if key.skill == "regrasp" else key
-    c = _Chunk(build_key, -1, base)
+    c = _Chunk(key, -1, base)
     w, obj = c.world, key.obj
     try:
         for t in range(trials):
             c.rng = np.random.default_rng([base, t])
-            arm = layout(w, build_key, c.rng)
+            arm = layout(w, key, c.rng)
             observed: dict[str, Array] = {}
             ok = True
             if key.skill in ("move", "place"):
@@ -142,14 +127,14 @@ def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: in
             elif key.skill == "regrasp":
                 giver = arm
                 ok = c.setup_pick(giver, obj, c._grasp_sampler(w.kinds[obj])) and \
-                    _handover(c, giver, obj)
+                    c.handover_pose(giver, obj)
                 arm = w.other(giver)
             if not ok:
                 out.setup_failed += 1
                 if bar is not None:
                     bar.update(1)
                 continue
-            from gfc.data.episodes import ee_B, obj_B, target_B
+            from gfc.data.episodes import ee_B, obj_B, target_B, vec_B
 
             for nm in entry.node_names:
                 if not nm.startswith("pre_"):
@@ -159,6 +144,8 @@ def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: in
                     observed[nm] = obj_B(w, arm, obj)
                 elif role == "ee":
                     observed[nm] = ee_B(w, arm)
+                elif role == "other_ee":
+                    observed[nm] = vec_B(w, arm, w.ee_pose(w.other(arm)))
                 elif role == "tool":
                     observed[nm] = obj_B(w, arm, key.tool or "hook")
                 elif role == "target":

@@ -10,7 +10,8 @@ the first two columns of R); never any per-dataset normalisation.
 
 Roles: ``obj`` the manipulated object X_BO, ``ee`` the acting gripper X_BE (its grasp frame),
 ``target`` the place target (a box: its object frame X_B,box; the table: the world frame, X_BW),
-``tool`` the held hook X_B,hook. Actions: Pick / ReGrasp X_OG (gripper in the object frame);
+``tool`` the held hook X_B,hook, ``other_ee`` the other arm's gripper (the giver at a
+hand-over). Actions: Pick / ReGrasp X_OG (gripper in the object frame);
 Place X_TO (object in the target's support frame: the table's is W, a box's the centre of its
 floor's top face); Move X_BE; Push / Pull (x, y, r, θ) raw (m, m, m, rad) in the acting arm's
 base frame B.
@@ -75,8 +76,8 @@ class ModelKey:
 
     @property
     def collected(self) -> bool:
-        """Collected in the simulator (False: derived from other models' data)."""
-        return self.skill != "regrasp"
+        """Collected in the simulator (every model is: ReGrasp too, as real hand-overs)."""
+        return True
 
     def signature_dict(self) -> dict[str, Any]:
         nodes = []

@@ -14,12 +14,13 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from gfc import geometry as gm
 from gfc.compose.field import ComposedField
 from gfc.compose.sampling import SampleResult, polish, sample_plan
 from gfc.errors import GFCError
 from gfc.graph.core import Layout
 from gfc.sim.scene import SceneSpec
-from gfc.tasks.compile import RIGID_WEIGHT, CompiledTask, ModelLibrary, compile_task
+from gfc.tasks.compile import CONSTRAINT_WEIGHT, CompiledTask, ModelLibrary, compile_task
 from gfc.tasks.spec import TaskSpec
 
 
@@ -62,23 +63,46 @@ def goal_energies(layout: Layout, result: SampleResult) -> np.ndarray:
     return total.numpy().astype(np.float64)
 
 
+#: a gripper in a plan: (pose node, grasp node or None): X_WE = X(pose) @ X(grasp)
+GripperRef = tuple[str, str | None]
+
+
+def gripper_pairs(compiled: CompiledTask) -> list[tuple[GripperRef, GripperRef]]:
+    """The pairs of grippers that meet at one object: at a hand-over the receiving grasp (on
+    the object as the giver holds it) and the giving gripper, at a two-handed pick the two
+    grasps on the object."""
+    pairs: list[tuple[GripperRef, GripperRef]] = []
+    for k, bs in enumerate(compiled.bindings):
+        for b in bs:
+            if b.call.skill == "regrasp" and b.action and "pre_obj" in b.nodes:
+                giver = "right" if b.call.arm == "left" else "left"
+                pairs.append(((b.nodes["pre_obj"], b.action),
+                              (compiled.versions[k][f"ee({giver})"], None)))
+        picks = [b for b in bs if b.call.skill == "pick" and b.action and "pre_obj" in b.nodes]
+        if len(picks) == 2 and picks[0].call.args["obj"] == picks[1].call.args["obj"]:
+            pairs.append(((picks[0].nodes["pre_obj"], picks[0].action),
+                          (picks[1].nodes["pre_obj"], picks[1].action)))
+    return pairs
+
+
 def handovers_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> np.ndarray:
-    """(N,) bool: at every hand-over of the plan, the receiving grasp's gripper keeps clear of
-    the giving gripper (:func:`gfc.skills.regrasp.grippers_clear`; geometry of the sampled
-    nodes only, no simulator)."""
+    """(N,) bool: wherever two grippers meet at one object (:func:`gripper_pairs`), their open
+    grippers keep clear of each other (:func:`gfc.skills.regrasp.grippers_clear`; geometry of
+    the sampled nodes only, no simulator)."""
     from gfc.skills.regrasp import grippers_clear
 
     n = next(iter(samples.values())).shape[0]
+
+    def pose(ref: GripperRef) -> np.ndarray:
+        X = np.broadcast_to(compiled.node_pose(ref[0], samples), (n, 4, 4))
+        if ref[1] is not None:
+            X = X @ gm.vec9_to_pose(np.broadcast_to(samples[ref[1]], (n, 9)))
+        return X
+
     ok = np.ones(n, dtype=bool)
-    for k, bs in enumerate(compiled.bindings):
-        for b in bs:
-            if b.call.skill != "regrasp" or "effect_ee" not in b.nodes:
-                continue
-            giver = "right" if b.call.arm == "left" else "left"
-            X_recv = np.broadcast_to(compiled.node_pose(b.nodes["effect_ee"], samples), (n, 4, 4))
-            X_give = np.broadcast_to(
-                compiled.node_pose(compiled.versions[k][f"ee({giver})"], samples), (n, 4, 4))
-            ok &= [grippers_clear(X_recv[i], X_give[i]) for i in range(n)]
+    for a, b in gripper_pairs(compiled):
+        X_a, X_b = pose(a), pose(b)
+        ok &= [grippers_clear(X_a[i], X_b[i]) for i in range(n)]
     return ok
 
 
@@ -100,11 +124,12 @@ class GFCPlanner:
         layout = compiled.graph.compile()
         res = sample_plan(layout, self.candidates, steps=self.steps, sampler=self.sampler,
                           seed=seed, denoise=True, **self.options)
+        # every candidate projected onto its constraints (no simulator), then ranked
         res.samples = polish(layout, res.samples, steps=self.polish_steps,
-                             min_weight=RIGID_WEIGHT)
+                             min_weight=CONSTRAINT_WEIGHT, equal=True)
         energy = goal_energies(layout, res)
         clear = handovers_clear(compiled, res.samples)
-        # goal satisfaction first among candidates whose hand-overs keep the grippers apart
+        # goal satisfaction first among candidates whose meeting grippers keep clear
         order = np.lexsort((energy, ~clear))
         cands = [Candidate(r, int(i), float(energy[i]),
                            {n: a[i] for n, a in res.samples.items()})

@@ -67,6 +67,20 @@ class ObjectKind:
     def point_O(self, name: str) -> Array:
         return np.asarray(self.points[name]) - self.com
 
+    def clearance_spheres_O(self, cell: float = 0.02) -> list[tuple[Array, float]]:
+        """Spheres (centre in O, radius) covering every part's box (gfc.geometry.
+        spheres_covering_box; a mug: some 130 spheres of 1-2 cm)."""
+        out = []
+        for part in self.parts:
+            if part.shape == "box":
+                e = np.asarray(part.size, dtype=float)
+            elif part.shape == "cylinder":
+                e = np.array([2 * part.size[0], 2 * part.size[0], part.size[1]])
+            else:
+                e = np.full(3, 2 * part.size[0])
+            out += gm.spheres_covering_box(self.part_pose_O(part), e, cell)
+        return out
+
     def aabb_O(self) -> tuple[Array, Array]:
         """Axis-aligned bounds of the parts in O (approximate for rotated parts)."""
         lo, hi = np.full(3, np.inf), np.full(3, -np.inf)

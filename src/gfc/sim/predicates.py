@@ -132,6 +132,15 @@ def pour_aligned(kind_src: str, X_W_src: Array, kind_dst: str, X_W_dst: Array,
                 and height[0] <= a[2] - b[2] <= height[1] and upright(X_W_dst, 0.3))
 
 
+def lip_point(kind: str, X_WO: Array, radius: float = MUG_RADIUS) -> Array:
+    """The lowest point of a mug's rim (where a tilted mug pours from), in W."""
+    axis = feature_dir(kind, "axis", X_WO)
+    down = np.array([0.0, 0.0, -1.0])
+    lip_dir = down - axis * (down @ axis)
+    return feature_point(kind, "opening", X_WO) + radius * lip_dir / max(
+        float(np.linalg.norm(lip_dir)), 1e-9)
+
+
 def poured(kind_src: str, X_W_src: Array, kind_dst: str, X_W_dst: Array,
            radius: float = MUG_RADIUS) -> bool:
     """Source tilted past horizontal with its lip (the opening's lowest rim point) above the
@@ -139,10 +148,7 @@ def poured(kind_src: str, X_W_src: Array, kind_dst: str, X_W_dst: Array,
     axis = feature_dir(kind_src, "axis", X_W_src)
     if axis[2] > -0.05:  # not yet tilted past horizontal
         return False
-    centre = feature_point(kind_src, "opening", X_W_src)
-    down = np.array([0.0, 0.0, -1.0])
-    lip_dir = down - axis * (down @ axis)
-    lip = centre + MUG_RADIUS * lip_dir / max(np.linalg.norm(lip_dir), 1e-9)
+    lip = lip_point(kind_src, X_W_src)
     b = feature_point(kind_dst, "opening", X_W_dst)
     return bool(np.linalg.norm(lip[:2] - b[:2]) < radius and lip[2] > b[2]
                 and upright(X_W_dst, 0.3))

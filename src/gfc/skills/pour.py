@@ -2,11 +2,11 @@
 
 Pre-condition (its spatial factor): the source's opening 3–20 cm above the target's opening and
 within 10 cm of its axis, the target upright (gfc.sim.predicates.pour_aligned). Effect: a
-deterministic tilt of 120° about the horizontal axis through the source's opening, turning its
-lip toward the target (straight above it: sideways, about the horizontal line from the
-gripper to the mug's axis). Success (``poured``): the source ends tilted past horizontal with
-its lip above the target's opening. Where no straight-line tilt exists (joint limits), the tilted
-pose is reached by a planned collision-free motion instead.
+deterministic tilt of 120° about a horizontal axis through the source's opening, in a
+direction (of 16) that leaves its lip — the rim's lowest point, some 2 cm behind the opening's
+centre at this tilt — over the target's opening, nearest first: each as a straight-line
+motion, then as a planned collision-free motion. Success (``poured``): the source ends tilted
+past horizontal with its lip above the target's opening.
 """
 
 from __future__ import annotations
@@ -16,7 +16,16 @@ import numpy as np
 from gfc import geometry as gm
 from gfc.sim import predicates as pr
 from gfc.sim.world import World
-from gfc.skills.base import ParamSpace, Skill, SkillOutcome, SkillSpec, fail1, fail3, run_guarded
+from gfc.skills.base import (
+    Failure,
+    ParamSpace,
+    Skill,
+    SkillOutcome,
+    SkillSpec,
+    fail1,
+    fail3,
+    run_guarded,
+)
 from gfc.skills.motion import check_holding, solve_target, transit
 
 TILT = np.deg2rad(120.0)
@@ -50,30 +59,41 @@ class Pour(Skill):
                 raise fail1("pour pre-condition: the source's opening is not above the target's")
             a = pr.feature_point(ks, "opening", X_s)
             b = pr.feature_point(kd, "opening", X_d)
-            d = b[:2] - a[:2]
-            if np.linalg.norm(d) > 0.02:  # tip toward the target
-                d = d / np.linalg.norm(d)
-                axis = np.array([-d[1], d[0], 0.0])  # rotating about it turns +z toward d
-            else:  # straight above: tip sideways, about the line from the gripper to the axis
-                g = a[:2] - world.ee_pose(arm)[:2, 3]
-                g = g / np.linalg.norm(g) if np.linalg.norm(g) > 1e-3 else np.array([1.0, 0])
-                axis = np.array([g[0], g[1], 0.0])
             X_pivot = gm.make(a)
             X_WE0 = world.ee_pose(arm)
+            # tilt about a horizontal axis through the opening, in the direction that leaves
+            # the lip (the rim's lowest point) nearest the target's opening, the other second
+            axes = [np.array([np.cos(t), np.sin(t), 0.0]) for t in np.linspace(0, np.pi, 8,
+                                                                                 endpoint=False)]
+            tilts = [(_axis_angle(ax, sign * TILT)) for ax in axes for sign in (1.0, -1.0)]
+
+            def lip_miss(R: np.ndarray) -> float:
+                X = X_pivot @ gm.make(R=R) @ gm.inverse(X_pivot) @ X_s
+                return float(np.linalg.norm(pr.lip_point(ks, X)[:2] - b[:2]))
+
+            tilts.sort(key=lip_miss)
+            good = [R for R in tilts if lip_miss(R) < pr.MUG_RADIUS] or tilts[:1]
             world.sync_planning()
-            path, reason = None, ""
-            for sign in ((1.0, -1.0) if np.linalg.norm(b[:2] - a[:2]) <= 0.02 else (1.0,)):
-                R = _axis_angle(axis, sign * TILT)
+            path = None
+            for R in good:
                 X_goal = X_pivot @ gm.make(R=R) @ gm.inverse(X_pivot) @ X_WE0
-                path, reason = world.cartesian_path(arm, X_goal, None, step=0.01)
+                path, _ = world.cartesian_path(arm, X_goal, None, step=0.01)
                 if path is not None:
                     break
             if path is not None:
                 world.execute_path({arm: path}, settle_steps=60, speed=0.4)
-            else:  # no straight tilt: reach the tilted pose by a planned collision-free motion
-                R = _axis_angle(axis, TILT)
-                X_goal = X_pivot @ gm.make(R=R) @ gm.inverse(X_pivot) @ X_WE0
-                q = solve_target(world, arm, X_goal, world.query((arm,)), "tilted pour")
+            else:  # no straight tilt: reach a tilted pose by a planned collision-free motion
+                q, why = None, None
+                for R in good:
+                    X_goal = X_pivot @ gm.make(R=R) @ gm.inverse(X_pivot) @ X_WE0
+                    try:
+                        q = solve_target(world, arm, X_goal, world.query((arm,)), "tilted pour")
+                        break
+                    except Failure as exc:
+                        why = why or exc
+                if q is None:
+                    assert why is not None
+                    raise why
                 transit(world, arm, q, world.query((arm,)), "tilted pour")
             check_holding(world, arm)
             if not pr.poured(ks, world.object_pose(src), kd, world.object_pose(dst)):

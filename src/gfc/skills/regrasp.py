@@ -1,5 +1,11 @@
 """ReGrasp: the acting arm grasps an object the other arm holds; the other releases (S5.4).
 
+The model sees the object and the giving gripper (pre nodes ``obj``, ``other_ee``) and predicts
+the receiving grasp and gripper pose. S5 builds ReGrasp data from Pick and Move data; that data
+does not know where the giver's hand is, and its grasps collided with it in every trial we ran.
+S5 leaves collecting real hand-overs open ("with appropriate skill level data, we can train this
+skill separately too"), which is what the collector does (gfc.data.episodes, ``run_regrasp``).
+
 Parameters: the new grasp X_OG in the object frame (as Pick). Execution: transit to a pre-grasp
 10 cm back along the approach axis (the other arm and the object are obstacles), straight
 approach, close, the other arm opens and retreats 8 cm along its own approach axis; success if
@@ -36,7 +42,7 @@ class ReGrasp(Skill):
         pre=("obj", "other_ee", "ee"),
         effect=("ee", "other_ee"),
         description="hand-over: take an object from the other arm's gripper",
-        model_pre=("obj",),
+        model_pre=("obj", "other_ee"),
         model_effect=("ee",),
     )
 
@@ -74,11 +80,14 @@ class ReGrasp(Skill):
 
 
 #: the open Panda gripper as boxes in its grasp frame E (centre, half extents; from the
-#: links' bounding boxes with E axis-aligned): the hand, the two open fingers together, and
-#: the wrist behind the hand (the last arm links, which a receiving hand also must not touch)
+#: links' bounding boxes with E axis-aligned): the hand, each open finger (links 9 and 10:
+#: y from 3.6 to 7 cm either side, the gap between them free, where the object and another
+#: gripper's fingertips may be), and the wrist behind the hand (the last arm links, which a
+#: receiving hand also must not touch)
 GRIPPER_BOXES_E: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...] = (
     ((0.0, 0.0, -0.085), (0.036, 0.106, 0.05)),
-    ((0.0, 0.0, -0.0195), (0.014, 0.07, 0.0305)),
+    ((0.0, 0.053, -0.0195), (0.0145, 0.017, 0.0305)),
+    ((0.0, -0.053, -0.0195), (0.0145, 0.017, 0.0305)),
     ((0.0, 0.0, -0.2), (0.06, 0.06, 0.065)),
 )
 
@@ -95,3 +104,14 @@ def grippers_clear(X_WE_a: Array, X_WE_b: Array, margin: float = 0.01) -> bool:
                                 np.asarray(X_WE_b) @ gm.make(cb), hb, margin):
                 return False
     return True
+
+
+def gripper_spheres_E(cell: float = 0.03) -> list[tuple[Array, float]]:
+    """Spheres covering the gripper boxes (GRIPPER_BOXES_E) in E: the other gripper as an
+    obstacle of a clearance factor (gfc.compose.spatial.GripperClear)."""
+    from gfc import geometry as gm
+
+    out: list[tuple[Array, float]] = []
+    for c, h in GRIPPER_BOXES_E:
+        out += gm.spheres_covering_box(gm.make(c), 2 * np.asarray(h), cell)
+    return out

@@ -22,6 +22,7 @@ import numpy as np
 from gfc import geometry as gm
 from gfc.compose.analytic import QuadraticEnergy
 from gfc.compose.spatial import (
+    GripperClear,
     InRegion,
     MinDistance,
     PointOffset,
@@ -52,6 +53,9 @@ POSE_DIM = 9
 ACTION_FRAME = {"pick": "own", "regrasp": "own", "place": "own", "move": "world",
                 "push": "own", "pull": "own"}
 HANDOVER_APART = 0.15     # m between the two grippers at a hand-over (hands: 0.2 m wide)
+#: m between two grasps on one object: the hands are 0.2 m wide, so on a pot's rim (radius
+#: 9 cm) they must be nearly opposite (two grasps 15 cm apart collided in 8 of 10 trials)
+TWO_HANDED_APART = 0.24
 #: weights of the spatial factors a skill brings. Rigid-body facts (a carried object stays in its
 #: grasp, two grippers on one object keep their transform, two arms' copies of one object agree)
 #: must beat the skill models' own pulls at σ_min (stiffness ~1/σ_min² = 1e4), so they are
@@ -59,7 +63,14 @@ HANDOVER_APART = 0.15     # m between the two grippers at a hand-over (hands: 0.
 RIGID_WEIGHT = 1e5
 CONSTRAINT_WEIGHT = 2000.0
 CW = CONSTRAINT_WEIGHT
+#: rotation against position in the rigid factors: ‖ΔR‖²_F / 8 ≈ θ²/4 against (Δp / 0.5 m)²
+#: at 1 would let 0.1 rad pass for 1.5 cm; the executor allows 0.05 rad and 1 cm
+RIGID_ROT_WEIGHT = 4.0
+READ_GAIN = 0.0
 PLACE_CLEARANCE = 0.02    # m between footprints of a placed object and the others
+GRIPPER_MARGIN = 0.01     # m between a gripper and an object the other arm holds
+POUR_HEIGHT = 0.13        # m from the target mug's opening up to the source's, at Pour
+POUR_BESIDE = (0.03, 0.065)  # m from the target's axis to the source's opening, at Pour
 
 
 class ModelLibrary(Protocol):
@@ -282,6 +293,7 @@ class _Builder:
         for c, b in zip(calls, step_bindings, strict=True):
             self.skill_constraints(c, b, before)
         self.update_holding(calls, step_bindings)
+        self.grippers_clear_of_held(calls[0].step, produced)
         if len(calls) == 2 and all(c.skill == "move" for c in calls) and \
                 calls[0].args["obj"] == calls[1].args["obj"]:
             # both grippers on one rigid object: their move targets keep the transform of the
@@ -292,17 +304,43 @@ class _Builder:
             assert gl is not None and gr is not None and None not in acts.values()
             self.graph.spatial.append(SpatialFactor(
                 f"rigid carry {calls[0].args['obj']} @{calls[0].step}",
-                (gl, gr, str(acts["left"]), str(acts["right"])), SameRelativePose(),
-                RIGID_WEIGHT, reads=(gl, gr)))
+                (gl, gr, str(acts["left"]), str(acts["right"])), SameRelativePose(RIGID_ROT_WEIGHT),
+                RIGID_WEIGHT, reads=(gl, gr), read_gain=READ_GAIN))
         if len(calls) == 2 and all(c.skill == "pick" for c in calls) and \
                 calls[0].args["obj"] == calls[1].args["obj"]:
-            # two grippers grasping one object: apart, as at a hand-over
-            ees = [b.nodes["effect_ee"] for b in step_bindings]
+            # two grippers grasping one object: apart, as at a hand-over. On the grasps X_OG
+            # themselves (both in the object's frame), which is what is executed; on the
+            # effect grippers it pushed those apart and left the grasps where they were
+            grasps = [str(b.action) for b in step_bindings]
             self.graph.spatial.append(SpatialFactor(
-                f"two-handed grasp apart @{calls[0].step}", (ees[0], ees[1]),
-                MinDistance(HANDOVER_APART, planar=False), CONSTRAINT_WEIGHT))
+                f"two-handed grasp apart @{calls[0].step}", (grasps[0], grasps[1]),
+                MinDistance(TWO_HANDED_APART, planar=False), CONSTRAINT_WEIGHT))
         self.bindings.append(step_bindings)
         self.versions.append(dict(self.cur))
+
+    def grippers_clear_of_held(self, step: int, produced: dict[str, str]) -> None:
+        """A gripper that moved in this step keeps clear of the object the other arm holds
+        (unless it holds that object too): the pour's two mugs and the hands that hold them,
+        a nail held under a hammer. The models know their own arm's workspace, not the other
+        arm's object, so nothing else keeps them apart (S8: collisions are a main failure)."""
+        from gfc.skills.regrasp import GRIPPER_BOXES_E, gripper_spheres_E
+
+        moved = [k[3:-1] for k in produced if k.startswith("ee(")]
+        for arm in moved:
+            other = "right" if arm == "left" else "left"
+            obj = self.holding.get(other)
+            if obj is None or obj == self.holding.get(arm):
+                continue
+            self.graph.spatial.append(SpatialFactor(
+                f"ee({arm}) clear of {obj} @{step}", (self.cur[f"ee({arm})"], self.cur[obj]),
+                GripperClear(GRIPPER_BOXES_E, KINDS[self.kinds[obj]].clearance_spheres_O(),
+                             GRIPPER_MARGIN), CONSTRAINT_WEIGHT))
+        if len(moved) == 2 and self.holding.get("left") != self.holding.get("right"):
+            # two grippers that moved in one step, not on one object: clear of each other
+            self.graph.spatial.append(SpatialFactor(
+                f"grippers clear @{step}", (self.cur["ee(left)"], self.cur["ee(right)"]),
+                GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), GRIPPER_MARGIN),
+                CONSTRAINT_WEIGHT))
 
     def update_holding(self, calls: list[SkillCall], bindings: list[StepBinding]) -> None:
         for c, b in zip(calls, bindings, strict=True):
@@ -329,8 +367,24 @@ class _Builder:
             # grasps move with the carry, 60% when they are read only)
             self.graph.spatial.append(SpatialFactor(
                 f"held {c.args['obj']} ({c.arm}) @{c.step}",
-                (b.nodes["effect_obj"], b.action, str(self.grasp[c.arm])), RelativeIs(),
-                RIGID_WEIGHT, reads=(str(self.grasp[c.arm]),)))
+                (b.nodes["effect_obj"], b.action, str(self.grasp[c.arm])),
+                RelativeIs(RIGID_ROT_WEIGHT), RIGID_WEIGHT, reads=(str(self.grasp[c.arm]),),
+                read_gain=READ_GAIN))
+        if c.skill in ("pick", "regrasp") and b.action and "effect_ee" in b.nodes:
+            # the gripper ends on the object at the grasp the skill chose: T(object, gripper)
+            # = X_OG, read only (as in the carry that follows, which reads these nodes)
+            obj_node = b.nodes.get("effect_obj", b.nodes.get("pre_obj"))
+            assert obj_node is not None
+            self.graph.spatial.append(SpatialFactor(
+                f"grasped {c.args['obj']} ({c.arm}) @{c.step}",
+                (obj_node, b.nodes["effect_ee"], b.action), RelativeIs(RIGID_ROT_WEIGHT),
+                RIGID_WEIGHT, reads=(b.action,), read_gain=READ_GAIN))
+        if c.skill == "move" and b.action and "effect_ee" in b.nodes:
+            # the gripper ends at the move's target X_WE (both world-frame nodes): what is
+            # executed is the action, so a factor on the gripper acts on the action too
+            self.graph.spatial.append(SpatialFactor(
+                f"reached ({c.arm}) @{c.step}", (b.action, b.nodes["effect_ee"]),
+                QuadraticEnergy(np.zeros(POSE_DIM), POSE_DIM), RIGID_WEIGHT))
         if c.skill == "regrasp":
             other = "right" if c.arm == "left" else "left"
             self.graph.spatial.append(SpatialFactor(
@@ -452,10 +506,15 @@ def nail_over_brick() -> PointOffset:
 
 
 def pour_aligned(kind_dst: str, kind_src: str) -> PointOffset:
-    """The source mug's opening 5–15 cm above the target's, upright (nodes: target, source)."""
+    """Pour's admissible family (nodes: target, source): both mugs upright, the source's opening
+    10–16 cm above the target's (its base 1–7 cm above the target's rim) and 3–6.5 cm beside
+    the target's axis, in any direction. Pour tilts the lip toward the target, so it ends
+    over the target's opening (radius 4.5 cm); straight above, the source would sit in the
+    hand that holds the target by its rim."""
     return PointOffset(KINDS[kind_dst].point_O("opening"), KINDS[kind_src].point_O("opening"),
-                       (0.0, 0.0, 0.10), dir_b=KINDS[kind_src].dirs["axis"],
-                       target_dir=(0.0, 0.0, 1.0), slack=(0.01, 0.01, 0.04))
+                       (0.0, 0.0, POUR_HEIGHT), dir_b=KINDS[kind_src].dirs["axis"],
+                       target_dir=(0.0, 0.0, 1.0), slack=(0.0, 0.0, 0.03), ring=POUR_BESIDE,
+                       dir_a=KINDS[kind_dst].dirs["axis"])
 
 
 def footprint_radius(kind: str) -> float:
