@@ -142,3 +142,19 @@ def test_every_collector_kind_runs(name: str):
     arrays = res.arrays()
     for n, d in zip(key.node_names, key.node_dims, strict=True):
         assert arrays[f"node/{n}"].shape == (c["success"], d)
+
+
+def test_a_chunk_without_successes_loads_with_the_others(tmp_path: Path):
+    from gfc.data.episodes import ChunkResult
+
+    names = KEY.node_names
+    empty = ChunkResult(KEY.name, 0, 1, {n: [] for n in names})
+    full = ChunkResult(KEY.name, 1, 2, {n: [np.arange(9.0)] * 2 for n in names}, arm=[0, 1],
+                       grasp=[np.arange(9.0)] * 2)
+    st = ModelStore.open(tmp_path, KEY.name)
+    st.add(empty, 4)
+    st.add(full, 4)
+    d = ModelStore.open(tmp_path, KEY.name).load()
+    assert d["arm"].tolist() == [0, 1] and d["chunk"].tolist() == [1, 1]
+    for n in names:
+        assert d[f"node/{n}"].shape == (2, 9)

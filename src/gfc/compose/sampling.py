@@ -75,15 +75,16 @@ def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler
 
 def polish(layout: Layout, samples: dict[str, np.ndarray], *, steps: int = 300,
            max_step: float = 0.05, min_weight: float = 0.0,
-           equal: bool = False, goals: bool = False, momentum: float = 0.9
-           ) -> dict[str, np.ndarray]:
+           equal: bool = False, goals: bool = False, momentum: float = 0.9,
+           tol: float = 1e-6) -> dict[str, np.ndarray]:
     """Gradient steps on the spatial (non-goal) energies alone, at full weight (σ = 0).
 
     The sampler's annealing caps a spatial factor's weight at about 1/(n σ_min²), so rigid-body
     facts (a grasp kept while carrying, two grippers on one object) end up only as exact as the
     skill models let them be. A plan to be executed needs them exact, so the planner projects
     its samples onto them: no simulator involved, and nothing moves where no constraint acts.
-    Each step moves a candidate by at most ``max_step`` (normalised units; 2.5 cm). Only
+    Each step moves a candidate by at most ``max_step`` (normalised units; 2.5 cm); it stops
+    early once no candidate moves by ``tol`` in a step. Only
     factors of weight >= ``min_weight`` take part. ``equal``: every one of them at the
     heaviest one's weight (all are facts the plan must meet exactly, whatever weight the
     sampler gave them against the skill models). ``goals``: the goal factors take part too, whatever
@@ -111,6 +112,8 @@ def polish(layout: Layout, samples: dict[str, np.ndarray], *, steps: int = 300,
             norm = v.norm(dim=-1, keepdim=True)
             v = v * (max_step / norm.clamp_min(max_step)).clamp(max=1.0)
             x = x + v
+            if float(norm.max()) < tol:   # every candidate has settled
+                break
     return layout.split(x)
 
 

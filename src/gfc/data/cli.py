@@ -59,7 +59,7 @@ def _keys(skill: str, obj: str | None, target: str | None) -> list[Any]:
     from gfc.data.models import all_models, find_models
 
     if skill == "all":
-        return [k for k in all_models() if k.collected]
+        return list(all_models())
     return find_models(skill, obj, target)
 
 
@@ -95,14 +95,8 @@ def run_build(args: argparse.Namespace) -> int:
     if args.fresh and Path(args.data).exists():
         shutil.rmtree(args.data)
     if not args.train_only:
-        need = list(keys)
-        names = {k.name for k in need}
-        for k in keys:  # ReGrasp needs its object's Pick and Move data
-            if not k.collected:
-                need += [m for m in all_models() if m.obj == k.obj
-                         and m.skill in ("pick", "move") and m.name not in names]
         print("collecting data (resumes where it stopped)")
-        collect(need, args.data, seed=args.seed, workers=args.workers)
+        collect(list(keys), args.data, seed=args.seed, workers=args.workers)
     t1 = time.perf_counter()
     print(f"collection: {t1 - t0:.0f} s; training {len(keys)} models")
     lib = args.library or LIBRARY_DIR

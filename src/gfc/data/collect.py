@@ -100,8 +100,6 @@ def collect(keys: list[ModelKey], root: str | Path, *, seed: int = 0, workers: i
     targets = {**DEFAULT_TARGETS, **(targets or {})}
     plans: list[Plan] = []
     for k in keys:
-        if not k.collected:
-            continue
         st = ModelStore.open(root, k.name)
         n_att = attempts or int(st.settings.get("attempts_per_chunk") or ATTEMPTS[k.skill])
         tgt = target if target is not None else targets[k.skill]

@@ -194,7 +194,8 @@ def train_library(names: list[str], data_root: str | Path, lib_root: str | Path,
                   options: dict[str, Any] | None = None) -> Path:
     """Train the named models in parallel worker processes and (re)write the manifest.
 
-    Entries of models not retrained are kept from the existing manifest.
+    Entries of models not retrained are kept from the existing manifest, as long as the
+    catalogue (gfc.data.models.all_models) still has them.
     """
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from multiprocessing import get_context
@@ -206,7 +207,8 @@ def train_library(names: list[str], data_root: str | Path, lib_root: str | Path,
     if (lib_root / MANIFEST).is_file():
         old = {e["name"]: e for e in json.loads((lib_root / MANIFEST).read_text())["models"]}
     work = Path(data_root).parent / "train"
-    entries = dict(old)
+    known = {k.name for k in all_models()}
+    entries = {n: e for n, e in old.items() if n in known}   # models gone from the catalogue drop
     t0 = time.perf_counter()
     bar = tqdm(total=len(names), desc="train", unit="model", disable=not progress,
                dynamic_ncols=True)

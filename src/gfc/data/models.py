@@ -36,7 +36,9 @@ SKILL_SPECS: dict[str, SkillSpec] = {
 
 PICK_OBJECTS = ("lid", "cube", "hammer", "nail", "mug_pink", "mug_green", "pot", "hook")
 MOVE_OBJECTS = ("lid", "cube", "hammer", "nail", "mug_pink", "mug_green", "pot")
-REGRASP_OBJECTS = ("cube", "hammer", "nail", "mug_pink", "mug_green")
+#: hand-over data is collected for these (a mug held at its rim leaves little room for a
+#: second hand: 0 of 32 hand-over attempts succeeded, so the mugs have no ReGrasp model yet)
+REGRASP_OBJECTS = ("cube", "hammer", "nail")
 #: place targets by kind: "table", "box" (the small box) and "hammer_box"
 PLACE_PAIRS = tuple((o, "table") for o in MOVE_OBJECTS) + (
     ("cube", "box"), ("cube", "hammer_box"), ("hammer", "hammer_box"), ("lid", "hammer_box"))
@@ -74,10 +76,6 @@ class ModelKey:
         return (tuple(ROLE_DIMS[r] for r in s.learned_pre) + (s.params.dim,)
                 + tuple(ROLE_DIMS[r] for r in s.learned_effect))
 
-    @property
-    def collected(self) -> bool:
-        """Collected in the simulator (every model is: ReGrasp too, as real hand-overs)."""
-        return True
 
     def signature_dict(self) -> dict[str, Any]:
         nodes = []

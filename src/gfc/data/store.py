@@ -157,4 +157,6 @@ class ModelStore:
                         parts.setdefault(k, []).append(z[k])
                 parts.setdefault("chunk", []).append(np.full(m, i, dtype=np.int32))
         n = len(parts.get("chunk", []))
-        return {k: np.concatenate(v) for k, v in parts.items() if len(v) == n}
+        # a chunk without successes stores (0, 0) node arrays: leave them out of the join
+        return {k: np.concatenate([a for a in v if len(a)] or v[:1])
+                for k, v in parts.items() if len(v) == n}

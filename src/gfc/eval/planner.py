@@ -110,7 +110,7 @@ class GFCPlanner:
     """Generative Factor Chaining: compose the skill factors, sample N plans, rank by goal."""
 
     def __init__(self, library: ModelLibrary, *, candidates: int = 10, steps: int = 50,
-                 sampler: str = "sde", polish_steps: int = 300, **sampler_options: Any) -> None:
+                 sampler: str = "sde", polish_steps: int = 120, **sampler_options: Any) -> None:
         if candidates < 1:
             raise GFCError(f"candidates must be >= 1, got {candidates}")
         self.library, self.candidates, self.steps = library, candidates, steps

@@ -67,9 +67,9 @@ class ObjectKind:
     def point_O(self, name: str) -> Array:
         return np.asarray(self.points[name]) - self.com
 
-    def clearance_spheres_O(self, cell: float = 0.02) -> list[tuple[Array, float]]:
+    def clearance_spheres_O(self, cell: float = 0.03) -> list[tuple[Array, float]]:
         """Spheres (centre in O, radius) covering every part's box (gfc.geometry.
-        spheres_covering_box; a mug: some 130 spheres of 1-2 cm)."""
+        spheres_covering_box; a mug: some 50 spheres of 1.5-2.5 cm)."""
         out = []
         for part in self.parts:
             if part.shape == "box":

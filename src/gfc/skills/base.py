@@ -130,8 +130,8 @@ class SkillSpec:
     learned: bool = True
     description: str = ""
     #: the pre / effect roles the learned model covers, where they differ from ``pre`` /
-    #: ``effect`` (None: the same). ReGrasp's model is built from Pick and Move data (S5), which
-    #: holds no second gripper, so it covers ("obj",) -> ("ee",) only.
+    #: ``effect`` (None: the same). ReGrasp's model sees the object and the giving gripper and
+    #: predicts the receiving gripper: ("obj", "other_ee") -> ("ee",).
     model_pre: tuple[str, ...] | None = None
     model_effect: tuple[str, ...] | None = None
 
