@@ -207,18 +207,19 @@ class GripperClear(_PoseEnergy):
                  spheres_O: Sequence[tuple[Sequence[float], float]], margin: float = 0.01
                  ) -> None:
         super().__init__()
-        self.boxes_E = [(tuple(c), tuple(h)) for c, h in boxes_E]
-        self.spheres_O = [(tuple(c), float(r)) for c, r in spheres_O]
+        f64 = torch.float64
+        self.box_c = torch.tensor([list(c) for c, _ in boxes_E], dtype=f64)       # (K, 3)
+        self.box_h = torch.tensor([list(h) for _, h in boxes_E], dtype=f64)       # (K, 3)
+        self.sphere_c = torch.tensor([list(c) for c, _ in spheres_O], dtype=f64)  # (S, 3)
+        self.sphere_r = torch.tensor([float(r) for _, r in spheres_O], dtype=f64)  # (S,)
         self.margin = margin
 
     def energy(self, x: torch.Tensor) -> torch.Tensor:
         (pe, Re), (po, Ro) = self.poses(x)
-        c_O = _t([c for c, _ in self.spheres_O], x)                      # (S, 3)
-        r = _t([r for _, r in self.spheres_O], x)                        # (S,)
+        c_O, r = self.sphere_c.to(x.dtype), self.sphere_r.to(x.dtype)
         centres_W = po[:, None, :] + torch.einsum("nij,sj->nsi", Ro, c_O)
         q_E = torch.einsum("nji,nsj->nsi", Re, centres_W - pe[:, None, :])  # (N, S, 3) in E
-        bc = _t([c for c, _ in self.boxes_E], x)                         # (K, 3)
-        bh = _t([h for _, h in self.boxes_E], x)
+        bc, bh = self.box_c.to(x.dtype), self.box_h.to(x.dtype)
         d = (q_E[:, :, None, :] - bc).abs() - bh                         # (N, S, K, 3)
         outside = (d.clamp_min(0.0).square().sum(-1) + 1e-12).sqrt()
         inside = d.max(dim=-1).values.clamp_max(0.0)

@@ -293,10 +293,8 @@ def propose_grasp(kind: str, rng: np.random.Generator, *, sides: bool = False) -
     X_OP = k.part_pose_O(part)
     sx, sy, sz = part.size
     axes = [i for i in (0, 1) if part.size[i] <= MAX_GRASP_WIDTH]
-    if len(axes) == 2 and rng.random() < 0.7:
-        axes = [0 if sx <= sy else 1]
-    if sides:   # another gripper may hold the part: either closing direction
-        axes = [i for i in (0, 1) if part.size[i] <= MAX_GRASP_WIDTH]
+    if len(axes) == 2 and rng.random() < 0.7 and not sides:   # sides: the other hand may
+        axes = [0 if sx <= sy else 1]                           # hold it across either one
     close = int(rng.choice(axes))
     along = 1 - close
     roll = 0.0

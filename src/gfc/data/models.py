@@ -76,7 +76,6 @@ class ModelKey:
         return (tuple(ROLE_DIMS[r] for r in s.learned_pre) + (s.params.dim,)
                 + tuple(ROLE_DIMS[r] for r in s.learned_effect))
 
-
     def signature_dict(self) -> dict[str, Any]:
         nodes = []
         for n, d in zip(self.node_names, self.node_dims, strict=True):

@@ -19,7 +19,7 @@ from gfc.compose.field import ComposedField
 from gfc.compose.sampling import SampleResult, polish, sample_plan
 from gfc.errors import GFCError
 from gfc.graph.core import Layout
-from gfc.sim.scene import SceneSpec
+from gfc.sim.scene import SceneSpec, other_arm
 from gfc.tasks.compile import CONSTRAINT_WEIGHT, CompiledTask, ModelLibrary, compile_task
 from gfc.tasks.spec import TaskSpec
 
@@ -75,7 +75,7 @@ def gripper_pairs(compiled: CompiledTask) -> list[tuple[GripperRef, GripperRef]]
     for k, bs in enumerate(compiled.bindings):
         for b in bs:
             if b.call.skill == "regrasp" and b.action and "pre_obj" in b.nodes:
-                giver = "right" if b.call.arm == "left" else "left"
+                giver = other_arm(b.call.arm)
                 pairs.append(((b.nodes["pre_obj"], b.action),
                               (compiled.versions[k][f"ee({giver})"], None)))
         picks = [b for b in bs if b.call.skill == "pick" and b.action and "pre_obj" in b.nodes]

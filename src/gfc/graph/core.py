@@ -79,7 +79,6 @@ class SpatialFactor:
     energy: SpatialEnergy
     weight: float
     reads: tuple[str, ...] = ()
-    read_gain: float = 0.0    # the share of the score the ``reads`` nodes still get
 
 
 @dataclass
@@ -296,7 +295,7 @@ class Layout:
         def moves(f: SpatialFactor) -> torch.Tensor | None:
             if not f.reads:
                 return None
-            return torch.tensor([f.read_gain if n in f.reads else 1.0 for n in f.nodes
+            return torch.tensor([0.0 if n in f.reads else 1.0 for n in f.nodes
                                  for _ in range(graph.nodes[n].dim)], dtype=dtype)
 
         spatial = [SpatialTerm(f.name, f.energy, float(f.weight),

@@ -35,6 +35,13 @@ ARMS = ("left", "right")
 TASKS = ("hammer_place", "hammer_nail", "pour_cup", "pot_reorient")
 
 
+def other_arm(arm: str) -> str:
+    """The arm that is not ``arm``."""
+    if arm not in ARMS:
+        raise ValueError(f"unknown arm {arm!r}")
+    return ARMS[1] if arm == ARMS[0] else ARMS[0]
+
+
 def arm_base_pose(arm: str) -> Array:
     """X_WB of an arm's base."""
     if arm not in ARMS:

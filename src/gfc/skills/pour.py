@@ -61,22 +61,21 @@ class Pour(Skill):
             b = pr.feature_point(kd, "opening", X_d)
             X_pivot = gm.make(a)
             X_WE0 = world.ee_pose(arm)
-            # tilt about a horizontal axis through the opening, in the direction that leaves
-            # the lip (the rim's lowest point) nearest the target's opening, the other second
-            axes = [np.array([np.cos(t), np.sin(t), 0.0]) for t in np.linspace(0, np.pi, 8,
-                                                                                 endpoint=False)]
-            tilts = [(_axis_angle(ax, sign * TILT)) for ax in axes for sign in (1.0, -1.0)]
-
-            def lip_miss(R: np.ndarray) -> float:
-                X = X_pivot @ gm.make(R=R) @ gm.inverse(X_pivot) @ X_s
-                return float(np.linalg.norm(pr.lip_point(ks, X)[:2] - b[:2]))
-
-            tilts.sort(key=lip_miss)
-            good = [R for R in tilts if lip_miss(R) < pr.MUG_RADIUS] or tilts[:1]
+            # tilts about horizontal axes through the opening (each a rigid motion T of the
+            # held mug and gripper), those that leave the lip (the rim's lowest point) over
+            # the target's opening first, nearest first
+            tilts = []
+            for t in np.linspace(0, np.pi, 8, endpoint=False):
+                for sign in (1.0, -1.0):
+                    R = _axis_angle(np.array([np.cos(t), np.sin(t), 0.0]), sign * TILT)
+                    T = X_pivot @ gm.make(R=R) @ gm.inverse(X_pivot)
+                    tilts.append((float(np.linalg.norm(pr.lip_point(ks, T @ X_s)[:2] - b[:2])),
+                                  T @ X_WE0))
+            tilts.sort(key=lambda m: m[0])
+            goals = [X for miss, X in tilts if miss < pr.MUG_RADIUS] or [tilts[0][1]]
             world.sync_planning()
             path = None
-            for R in good:
-                X_goal = X_pivot @ gm.make(R=R) @ gm.inverse(X_pivot) @ X_WE0
+            for X_goal in goals:
                 path, _ = world.cartesian_path(arm, X_goal, None, step=0.01)
                 if path is not None:
                     break
@@ -84,8 +83,7 @@ class Pour(Skill):
                 world.execute_path({arm: path}, settle_steps=60, speed=0.4)
             else:  # no straight tilt: reach a tilted pose by a planned collision-free motion
                 q, why = None, None
-                for R in good:
-                    X_goal = X_pivot @ gm.make(R=R) @ gm.inverse(X_pivot) @ X_WE0
+                for X_goal in goals:
                     try:
                         q = solve_target(world, arm, X_goal, world.query((arm,)), "tilted pour")
                         break

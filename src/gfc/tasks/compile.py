@@ -33,7 +33,7 @@ from gfc.compose.spatial import (
 from gfc.errors import GFCError, SpecError
 from gfc.graph.core import FactorGraph, FrameMap, Node, SpatialFactor, TemporalFactor
 from gfc.sim.objects import KINDS
-from gfc.sim.scene import SceneSpec
+from gfc.sim.scene import SceneSpec, other_arm
 from gfc.tasks.spec import (
     ApartSpec,
     ConstraintSpec,
@@ -66,7 +66,6 @@ CW = CONSTRAINT_WEIGHT
 #: rotation against position in the rigid factors: ‖ΔR‖²_F / 8 ≈ θ²/4 against (Δp / 0.5 m)²
 #: at 1 would let 0.1 rad pass for 1.5 cm; the executor allows 0.05 rad and 1 cm
 RIGID_ROT_WEIGHT = 4.0
-READ_GAIN = 0.0
 PLACE_CLEARANCE = 0.02    # m between footprints of a placed object and the others
 GRIPPER_MARGIN = 0.01     # m between a gripper and an object the other arm holds
 POUR_HEIGHT = 0.13        # m from the target mug's opening up to the source's, at Pour
@@ -209,7 +208,7 @@ class _Builder:
         if role == "ee":
             return f"ee({call.arm})"
         if role == "other_ee":
-            return f"ee({'right' if call.arm == 'left' else 'left'})"
+            return f"ee({other_arm(call.arm)})"
         if role not in call.args:
             raise self.error(call, f"the skill needs a {role!r} argument")
         return call.args[role]
@@ -227,7 +226,7 @@ class _Builder:
         if call.skill in ("move", "place") and held != obj:
             raise self.error(call, f"the {call.arm} arm holds {held!r}, not {obj!r}")
         if call.skill == "regrasp":
-            other = "right" if call.arm == "left" else "left"
+            other = other_arm(call.arm)
             if self.holding.get(other) != obj:
                 raise self.error(call, f"a regrasp takes {obj!r} from the other arm, but the "
                                  f"{other} arm holds {self.holding.get(other)!r}")
@@ -305,7 +304,7 @@ class _Builder:
             self.graph.spatial.append(SpatialFactor(
                 f"rigid carry {calls[0].args['obj']} @{calls[0].step}",
                 (gl, gr, str(acts["left"]), str(acts["right"])), SameRelativePose(RIGID_ROT_WEIGHT),
-                RIGID_WEIGHT, reads=(gl, gr), read_gain=READ_GAIN))
+                RIGID_WEIGHT, reads=(gl, gr)))
         if len(calls) == 2 and all(c.skill == "pick" for c in calls) and \
                 calls[0].args["obj"] == calls[1].args["obj"]:
             # two grippers grasping one object: apart, as at a hand-over. On the grasps X_OG
@@ -327,7 +326,7 @@ class _Builder:
 
         moved = [k[3:-1] for k in produced if k.startswith("ee(")]
         for arm in moved:
-            other = "right" if arm == "left" else "left"
+            other = other_arm(arm)
             obj = self.holding.get(other)
             if obj is None or obj == self.holding.get(arm):
                 continue
@@ -350,7 +349,7 @@ class _Builder:
             elif c.skill == "place":
                 self.holding[c.arm] = self.grasp[c.arm] = None
             elif c.skill == "regrasp":
-                other = "right" if c.arm == "left" else "left"
+                other = other_arm(c.arm)
                 self.holding[other] = self.grasp[other] = None
                 self.holding[c.arm], self.grasp[c.arm] = obj, b.action
             elif c.skill == "strike":            # the struck nail is let go (Strike's effect)
@@ -368,8 +367,7 @@ class _Builder:
             self.graph.spatial.append(SpatialFactor(
                 f"held {c.args['obj']} ({c.arm}) @{c.step}",
                 (b.nodes["effect_obj"], b.action, str(self.grasp[c.arm])),
-                RelativeIs(RIGID_ROT_WEIGHT), RIGID_WEIGHT, reads=(str(self.grasp[c.arm]),),
-                read_gain=READ_GAIN))
+                RelativeIs(RIGID_ROT_WEIGHT), RIGID_WEIGHT, reads=(str(self.grasp[c.arm]),)))
         if c.skill in ("pick", "regrasp") and b.action and "effect_ee" in b.nodes:
             # the gripper ends on the object at the grasp the skill chose: T(object, gripper)
             # = X_OG, read only (as in the carry that follows, which reads these nodes)
@@ -378,7 +376,7 @@ class _Builder:
             self.graph.spatial.append(SpatialFactor(
                 f"grasped {c.args['obj']} ({c.arm}) @{c.step}",
                 (obj_node, b.nodes["effect_ee"], b.action), RelativeIs(RIGID_ROT_WEIGHT),
-                RIGID_WEIGHT, reads=(b.action,), read_gain=READ_GAIN))
+                RIGID_WEIGHT, reads=(b.action,)))
         if c.skill == "move" and b.action and "effect_ee" in b.nodes:
             # the gripper ends at the move's target X_WE (both world-frame nodes): what is
             # executed is the action, so a factor on the gripper acts on the action too
@@ -386,7 +384,7 @@ class _Builder:
                 f"reached ({c.arm}) @{c.step}", (b.action, b.nodes["effect_ee"]),
                 QuadraticEnergy(np.zeros(POSE_DIM), POSE_DIM), RIGID_WEIGHT))
         if c.skill == "regrasp":
-            other = "right" if c.arm == "left" else "left"
+            other = other_arm(c.arm)
             self.graph.spatial.append(SpatialFactor(
                 f"hand-over apart @{c.step}", (before[f"ee({other})"], b.nodes["effect_ee"]),
                 MinDistance(HANDOVER_APART, planar=False), CONSTRAINT_WEIGHT))
@@ -508,9 +506,9 @@ def nail_over_brick() -> PointOffset:
 def pour_aligned(kind_dst: str, kind_src: str) -> PointOffset:
     """Pour's admissible family (nodes: target, source): both mugs upright, the source's opening
     10–16 cm above the target's (its base 1–7 cm above the target's rim) and 3–6.5 cm beside
-    the target's axis, in any direction. Pour tilts the lip toward the target, so it ends
-    over the target's opening (radius 4.5 cm); straight above, the source would sit in the
-    hand that holds the target by its rim."""
+    the target's axis, in any direction. Pour tilts the source so that its lip ends over the
+    target's opening (radius 4.5 cm); straight above, the source would sit in the hand that
+    holds the target by its rim."""
     return PointOffset(KINDS[kind_dst].point_O("opening"), KINDS[kind_src].point_O("opening"),
                        (0.0, 0.0, POUR_HEIGHT), dir_b=KINDS[kind_src].dirs["axis"],
                        target_dir=(0.0, 0.0, 1.0), slack=(0.0, 0.0, 0.03), ring=POUR_BESIDE,
