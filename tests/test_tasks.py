@@ -253,3 +253,72 @@ def test_hand_set_parameters_execute_pot_reorient() -> None:
     assert [s.status for s in ex.steps] == ["success"] * 2, ex.steps
     assert ex.goal_reached and ex.success
     assert gm.pose_distance(poses[2], X_goal)[0] < 0.03   # where the plan put it
+
+
+def _spatial_energies(ct: Any, samples: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    import torch
+
+    from gfc.compose.field import ComposedField
+
+    layout = ct.graph.compile()
+    n = next(iter(samples.values())).shape[0]
+    x = torch.zeros(n, layout.free_dim, dtype=layout.dtype)
+    for name, s in layout.free_slices().items():
+        x[:, s] = torch.as_tensor(samples[name])
+    xf = ComposedField(layout).full(x, 0.0)
+    return {t.name: t.energy.energy(xf[:, t.idx]).numpy() for t in layout.spatial}
+
+
+def test_place_ties_the_executed_placement_to_its_nodes() -> None:
+    """The placed object sits at the action X_TO in the box's support frame, and the releasing
+    gripper at the held grasp: zero energy where the nodes are what execution does, positive
+    where the predicted effect is 5 cm off (before these ties it could be 10-20 cm off)."""
+    from gfc.sim.world import World
+    from gfc.skills.place import target_frame
+    from gfc.skills.scripted import HAMMER_TAIL
+
+    task = load_task(task_path("hammer_place"))
+    scene = make_task_scene("hammer_place", 0)
+    ct = compile_task(task, scene, StubLibrary())
+    acts = {b.call.skill: b for bs in ct.bindings for b in bs}
+    place, reg = acts["place"], acts["regrasp"]
+    X_TO = gm.make((0.079, 0.0, 0.02))
+    with World(scene) as w:
+        X_WO = target_frame(w, "box") @ X_TO
+    X_WE = X_WO @ HAMMER_TAIL
+    samples = {n: np.zeros((2, ct.graph.nodes[n].dim)) for n in ct.graph.free_nodes()}
+    samples[str(reg.action)][:] = gm.pose_to_vec9(HAMMER_TAIL)
+    samples[str(place.action)][:] = gm.pose_to_vec9(X_TO)
+    samples[place.nodes["effect_obj"]][:] = gm.pose_to_vec9(X_WO)
+    samples[place.nodes["effect_ee"]][0] = gm.pose_to_vec9(X_WE)
+    samples[place.nodes["effect_ee"]][1] = gm.pose_to_vec9(gm.make((0.05, 0, 0)) @ X_WE)
+    e = _spatial_energies(ct, samples)
+    placed = next(k for k in e if k.startswith("placed hammer in box"))
+    released = next(k for k in e if k.startswith("released hammer"))
+    assert e[placed].max() < 1e-12
+    assert e[released][0] < 1e-12 < 1e-3 < e[released][1]
+
+
+def test_placing_gripper_must_clear_the_table() -> None:
+    """A top grasp on a hammer lying in the box keeps the fingers above the table; a side grasp
+    puts a finger under the handle, into the floor and the table, and fails the check."""
+    from gfc.eval.planner import placements_clear
+    from gfc.sim.world import World
+    from gfc.skills.place import gripper_clears_table, target_frame
+    from gfc.skills.scripted import HAMMER_TAIL
+
+    scene = make_task_scene("hammer_place", 0)
+    X_TO = gm.make((0.079, 0.0, 0.02))     # the scripted placement, which succeeds
+    with World(scene) as w:
+        X_WT = target_frame(w, "box")
+    side = gm.make(gm.position(HAMMER_TAIL), gm.rot_x(np.pi / 2))   # approach along O's y
+    assert gripper_clears_table(X_WT @ X_TO @ HAMMER_TAIL)
+    assert not gripper_clears_table(X_WT @ X_TO @ side)
+    # the planner's check reads the sampled release pose
+    task = load_task(task_path("hammer_place"))
+    ct = compile_task(task, scene, StubLibrary())
+    place = next(b for bs in ct.bindings for b in bs if b.call.skill == "place")
+    samples = {n: np.zeros((2, ct.graph.nodes[n].dim)) for n in ct.graph.free_nodes()}
+    samples[place.nodes["effect_ee"]] = gm.pose_to_vec9(
+        np.stack([X_WT @ X_TO @ HAMMER_TAIL, X_WT @ X_TO @ side]))
+    assert placements_clear(ct, samples).tolist() == [True, False]

@@ -128,16 +128,22 @@ class SameRelativePose(_PoseEnergy):
 
 class RelativeIs(_PoseEnergy):
     """T(A, B) = G for a third pose node G: e.g. a held object and the gripper's target keep
-    the grasp X_OG the pick chose (nodes: object, gripper, grasp)."""
+    the grasp X_OG the pick chose (nodes: object, gripper, grasp). ``offset_A``: G is relative
+    to a frame A' displaced by that much along A's axes (a box's support frame, the centre of
+    its floor's top face, is the box's frame so displaced)."""
 
     n_nodes = 3
 
-    def __init__(self, rot_weight: float = 1.0) -> None:
+    def __init__(self, rot_weight: float = 1.0,
+                 offset_A: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
         super().__init__()
         self.rot_weight = rot_weight
+        self.offset_A = tuple(float(v) for v in offset_A)
 
     def energy(self, x: torch.Tensor) -> torch.Tensor:
         (pa, Ra), (pb, Rb), (pg, Rg) = self.poses(x)
+        if any(self.offset_A):
+            pa = pa + Ra @ _t(self.offset_A, x)
         p, R = SameRelativePose._rel(pa, Ra, pb, Rb)
         return _unit_sq(p - pg) + self.rot_weight * ((R - Rg) ** 2).sum((-1, -2)) / 8.0
 
@@ -177,6 +183,22 @@ class MinDistance(_PoseEnergy):
             d = d[:, :2]
         dist = d.norm(dim=-1).clamp_min(1e-9)
         return ((self.distance - dist).clamp_min(0.0) / POS_SCALE) ** 2
+
+
+class WithinReach(_PoseEnergy):
+    """A gripper position within ``radius`` of a fixed point (an arm's shoulder, world frame):
+    the squared excess distance, zero inside. The arm's reach limit, which a skill model knows
+    only as far as its data goes."""
+
+    def __init__(self, centre: Sequence[float], radius: float) -> None:
+        super().__init__()
+        self.centre = tuple(float(v) for v in centre)
+        self.radius = float(radius)
+
+    def energy(self, x: torch.Tensor) -> torch.Tensor:
+        ((p, _),) = self.poses(x)
+        dist = ((p - _t(self.centre, x)).square().sum(-1) + 1e-12).sqrt()
+        return ((dist - self.radius).clamp_min(0.0) / POS_SCALE) ** 2
 
 
 class YawUpright(_PoseEnergy):

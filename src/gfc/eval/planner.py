@@ -106,6 +106,23 @@ def handovers_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> n
     return ok
 
 
+def placements_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> np.ndarray:
+    """(N,) bool: at every Place, the releasing gripper keeps clear of the table
+    (:func:`gfc.skills.place.gripper_clears_table`; geometry of the sampled nodes only, no
+    simulator)."""
+    from gfc.skills.place import gripper_clears_table
+
+    n = next(iter(samples.values())).shape[0]
+    ok = np.ones(n, dtype=bool)
+    for bs in compiled.bindings:
+        for b in bs:
+            if b.call.skill == "place" and "effect_ee" in b.nodes:
+                X_WE = np.broadcast_to(compiled.node_pose(b.nodes["effect_ee"], samples),
+                                       (n, 4, 4))
+                ok &= [gripper_clears_table(X_WE[i]) for i in range(n)]
+    return ok
+
+
 class GFCPlanner:
     """Generative Factor Chaining: compose the skill factors, sample N plans, rank by goal."""
 
@@ -129,11 +146,14 @@ class GFCPlanner:
                              min_weight=CONSTRAINT_WEIGHT, equal=True)
         energy = goal_energies(layout, res)
         clear = handovers_clear(compiled, res.samples)
-        # goal satisfaction first among candidates whose meeting grippers keep clear
-        order = np.lexsort((energy, ~clear))
+        placeable = placements_clear(compiled, res.samples)
+        # goal satisfaction first among candidates whose meeting grippers keep clear and whose
+        # placing grippers keep clear of the support
+        order = np.lexsort((energy, ~(clear & placeable)))
         cands = [Candidate(r, int(i), float(energy[i]),
                            {n: a[i] for n, a in res.samples.items()})
                  for r, i in enumerate(order)]
         return Plan(self.name, compiled, cands, res.seconds, time.perf_counter() - t0,
                     {"sampler": self.sampler, "steps": self.steps, "polish_steps":
-                     self.polish_steps, "handovers_clear": int(clear.sum()), **self.options})
+                     self.polish_steps, "handovers_clear": int(clear.sum()),
+                     "placements_clear": int(placeable.sum()), **self.options})

@@ -34,6 +34,24 @@ def target_frame(world: World, target: str) -> Array:
     return pr.support_frame(world.kinds[target], world.object_pose(target))
 
 
+#: the table as an obstacle: a slab under its top face (z = 0 in W), centre and half extents
+TABLE_SLAB_W = ((0.0, 0.0, -0.05), (2.0, 2.0, 0.05))
+
+
+def gripper_clears_table(X_WE: Array, margin: float = 0.0) -> bool:
+    """Whether the open gripper at the release pose ``X_WE`` keeps clear of the table (gripper
+    boxes: gfc.skills.regrasp.GRIPPER_BOXES_E). A side grasp that puts a finger under a lying
+    object fails this: Place's IK at the release pose then finds the finger in the table, a
+    type-1 failure. (The executor lets the gripper touch the place target itself, a box's
+    walls and floor, so those are not checked.) Geometry only, no simulator."""
+    from gfc.skills.regrasp import GRIPPER_BOXES_E
+
+    X_WE = np.asarray(X_WE, dtype=float)
+    X_WS = gm.make(TABLE_SLAB_W[0])
+    return not any(gm.boxes_overlap(X_WE @ gm.make(c), h, X_WS, TABLE_SLAB_W[1], margin)
+                   for c, h in GRIPPER_BOXES_E)
+
+
 class Place(Skill):
     spec = SkillSpec(
         name="place",

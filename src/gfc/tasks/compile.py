@@ -28,11 +28,13 @@ from gfc.compose.spatial import (
     PointOffset,
     RelativeIs,
     SameRelativePose,
+    WithinReach,
     YawUpright,
 )
 from gfc.errors import GFCError, SpecError
 from gfc.graph.core import FactorGraph, FrameMap, Node, SpatialFactor, TemporalFactor
 from gfc.sim.objects import KINDS
+from gfc.sim.predicates import support_frame
 from gfc.sim.scene import SceneSpec, other_arm
 from gfc.tasks.spec import (
     ApartSpec,
@@ -68,6 +70,11 @@ CW = CONSTRAINT_WEIGHT
 RIGID_ROT_WEIGHT = 4.0
 PLACE_CLEARANCE = 0.02    # m between footprints of a placed object and the others
 GRIPPER_MARGIN = 0.01     # m between a gripper and an object the other arm holds
+#: the shoulder (joint 2's axis) in the arm's base, and the farthest a grasp frame gets from it:
+#: successful transitions of every collected skill reach 0.82-0.94 m; sampled hand-over targets
+#: at 0.87-1.18 m had no IK (Hammer Place, 6 scenes x 10 candidates)
+SHOULDER_B = (0.0, 0.0, 0.333)
+REACH = 0.85
 POUR_HEIGHT = 0.13        # m from the target mug's opening up to the source's, at Pour
 POUR_BESIDE = (0.03, 0.065)  # m from the target's axis to the source's opening, at Pour
 
@@ -293,6 +300,7 @@ class _Builder:
             self.skill_constraints(c, b, before)
         self.update_holding(calls, step_bindings)
         self.grippers_clear_of_held(calls[0].step, produced)
+        self.within_reach(calls[0].step, produced)
         if len(calls) == 2 and all(c.skill == "move" for c in calls) and \
                 calls[0].args["obj"] == calls[1].args["obj"]:
             # both grippers on one rigid object: their move targets keep the transform of the
@@ -341,6 +349,17 @@ class _Builder:
                 GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), GRIPPER_MARGIN),
                 CONSTRAINT_WEIGHT))
 
+    def within_reach(self, step: int, produced: dict[str, str]) -> None:
+        """Every gripper pose a step produces lies within the arm's reach (REACH from its
+        shoulder)."""
+        for key, node in produced.items():
+            if key.startswith("ee("):
+                X_WB = self.scene.arm_bases[key[3:-1]]
+                centre = X_WB[:3, :3] @ np.asarray(SHOULDER_B) + X_WB[:3, 3]
+                self.graph.spatial.append(SpatialFactor(
+                    f"{key} within reach @{step}", (node,), WithinReach(centre, REACH),
+                    CONSTRAINT_WEIGHT))
+
     def update_holding(self, calls: list[SkillCall], bindings: list[StepBinding]) -> None:
         for c, b in zip(calls, bindings, strict=True):
             obj = c.args.get("obj")
@@ -388,6 +407,22 @@ class _Builder:
             self.graph.spatial.append(SpatialFactor(
                 f"hand-over apart @{c.step}", (before[f"ee({other})"], b.nodes["effect_ee"]),
                 MinDistance(HANDOVER_APART, planar=False), CONSTRAINT_WEIGHT))
+        if c.skill == "place" and b.action and self.grasp.get(c.arm) and "effect_ee" in b.nodes:
+            # the gripper lets go where the held object is placed, still at its grasp:
+            # T(object, gripper) = X_OG (grasp read only, as in the carry)
+            self.graph.spatial.append(SpatialFactor(
+                f"released {c.args['obj']} ({c.arm}) @{c.step}",
+                (b.nodes["effect_obj"], b.nodes["effect_ee"], str(self.grasp[c.arm])),
+                RelativeIs(RIGID_ROT_WEIGHT), RIGID_WEIGHT, reads=(str(self.grasp[c.arm]),)))
+        if c.skill == "place" and self.kinds[c.args["target"]] != "table" and b.action:
+            # what is executed is the action X_TO in the target's support frame: the placed
+            # object is there, T(support frame, object) = X_TO
+            target = c.args["target"]
+            X_box_T = support_frame(self.kinds[target], np.eye(4))   # in the box's frame
+            self.graph.spatial.append(SpatialFactor(
+                f"placed {c.args['obj']} in {target} @{c.step}",
+                (b.nodes["pre_target"], b.nodes["effect_obj"], b.action),
+                RelativeIs(RIGID_ROT_WEIGHT, offset_A=X_box_T[:3, 3]), RIGID_WEIGHT))
         if c.skill == "place" and self.kinds[c.args["target"]] == "table":
             # on the table the action X_TO is the object's pose in W: the predicted effect is
             # that pose, and it keeps clear of every other object (planar footprints)
