@@ -48,19 +48,39 @@ class Planner(Protocol):
     def plan(self, task: TaskSpec, scene: SceneSpec, seed: int) -> Plan: ...
 
 
+#: a constraint left above this energy after the projection is violated: (5 mm / POS_SCALE)²
+CONSTRAINT_TOL = 1e-4
+
+
+def _full(layout: Layout, samples: dict[str, np.ndarray]) -> torch.Tensor:
+    x = torch.zeros(next(iter(samples.values())).shape[0], layout.free_dim, dtype=layout.dtype)
+    for n, s in layout.free_slices().items():
+        x[:, s] = torch.as_tensor(samples[n], dtype=layout.dtype)
+    return ComposedField(layout).full(x, 0.0)
+
+
 def goal_energies(layout: Layout, result: SampleResult) -> np.ndarray:
     """Σ w·d over the goal factors for every candidate (N,); lower is better."""
-    free = layout.free_slices()
-    x = torch.zeros(next(iter(result.samples.values())).shape[0], layout.free_dim,
-                    dtype=layout.dtype)
-    for n, s in free.items():
-        x[:, s] = torch.as_tensor(result.samples[n], dtype=layout.dtype)
-    xf = ComposedField(layout).full(x, 0.0)
-    total = torch.zeros(x.shape[0], dtype=layout.dtype)
+    xf = _full(layout, result.samples)
+    total = torch.zeros(xf.shape[0], dtype=layout.dtype)
     for term in layout.spatial:
         if term.goal:
             total = total + term.weight * term.energy.energy(xf[:, term.idx]).detach()
     return total.numpy().astype(np.float64)
+
+
+def constraints_met(layout: Layout, samples: dict[str, np.ndarray],
+                    min_weight: float = CONSTRAINT_WEIGHT, tol: float = CONSTRAINT_TOL
+                    ) -> np.ndarray:
+    """(N,) bool: every constraint (a non-goal spatial factor of weight >= ``min_weight``)
+    within ``tol`` of satisfied. After the projection a violated one is a conflict the plan
+    cannot resolve (two grasps too close on the handle for the hand-over distance, say)."""
+    xf = _full(layout, samples)
+    ok = torch.ones(xf.shape[0], dtype=torch.bool)
+    for term in layout.spatial:
+        if not term.goal and term.weight >= min_weight:
+            ok &= term.energy.energy(xf[:, term.idx]).detach() <= tol
+    return ok.numpy()
 
 
 #: a gripper in a plan: (pose node, grasp node or None): X_WE = X(pose) @ X(grasp)
@@ -147,13 +167,16 @@ class GFCPlanner:
         energy = goal_energies(layout, res)
         clear = handovers_clear(compiled, res.samples)
         placeable = placements_clear(compiled, res.samples)
-        # goal satisfaction first among candidates whose meeting grippers keep clear and whose
-        # placing grippers keep clear of the support
-        order = np.lexsort((energy, ~(clear & placeable)))
+        met = constraints_met(layout, res.samples)
+        # goal satisfaction first among the candidates that fail fewest of the geometric
+        # checks: meeting grippers clear, placing grippers clear of the table, constraints met
+        failed = (~clear).astype(int) + (~placeable) + (~met)
+        order = np.lexsort((energy, failed))
         cands = [Candidate(r, int(i), float(energy[i]),
                            {n: a[i] for n, a in res.samples.items()})
                  for r, i in enumerate(order)]
         return Plan(self.name, compiled, cands, res.seconds, time.perf_counter() - t0,
                     {"sampler": self.sampler, "steps": self.steps, "polish_steps":
                      self.polish_steps, "handovers_clear": int(clear.sum()),
-                     "placements_clear": int(placeable.sum()), **self.options})
+                     "placements_clear": int(placeable.sum()),
+                     "constraints_met": int(met.sum()), **self.options})
