@@ -403,9 +403,15 @@ class _Builder:
                 f"reached ({c.arm}) @{c.step}", (b.action, b.nodes["effect_ee"]),
                 QuadraticEnergy(np.zeros(POSE_DIM), POSE_DIM), RIGID_WEIGHT))
         if c.skill == "regrasp":
+            # the two grippers apart on the object: on the grasps themselves (both in the
+            # object's frame), since the rigid ties make the grippers follow the grasps; on the
+            # grippers only where the giver's grasp is not a node of the plan
             other = other_arm(c.arm)
+            giver_grasp = self.grasp.get(other)
+            pair = (str(giver_grasp), str(b.action)) if giver_grasp and b.action else \
+                (before[f"ee({other})"], b.nodes["effect_ee"])
             self.graph.spatial.append(SpatialFactor(
-                f"hand-over apart @{c.step}", (before[f"ee({other})"], b.nodes["effect_ee"]),
+                f"hand-over apart @{c.step}", pair,
                 MinDistance(HANDOVER_APART, planar=False), CONSTRAINT_WEIGHT))
         if c.skill == "place" and b.action and self.grasp.get(c.arm) and "effect_ee" in b.nodes:
             # the gripper lets go where the held object is placed, still at its grasp:
