@@ -216,6 +216,24 @@ class YawUpright(_PoseEnergy):
         return ((R - target) ** 2).sum((-1, -2)) / 8.0
 
 
+class RestsFlat(_PoseEnergy):
+    """A placed object resting as it can rest: its design "up" axis along world +z, the
+    squared distance ‖R e_z − e_z‖² (0.1 rad of tilt costs 0.01); or, ``any_face``, any of
+    its axes vertical (a cube on any face): Σᵢ cᵢ² (1 − cᵢ²) over the world-z components
+    cᵢ of R's columns, zero exactly when one axis is vertical."""
+
+    def __init__(self, any_face: bool = False) -> None:
+        super().__init__()
+        self.any_face = any_face
+
+    def energy(self, x: torch.Tensor) -> torch.Tensor:
+        ((_, R),) = self.poses(x)
+        if self.any_face:
+            c2 = R[:, 2, :].square()
+            return (c2 * (1.0 - c2)).sum(-1)
+        return (R[:, :, 2] - _t((0.0, 0.0, 1.0), x)).square().sum(-1)
+
+
 class GripperClear(_PoseEnergy):
     """An open gripper (node A: its grasp-frame pose E) keeps ``margin`` from an object (node
     B) it does not hold: the squared depth by which any of the object's spheres (centres in

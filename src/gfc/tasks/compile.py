@@ -27,6 +27,7 @@ from gfc.compose.spatial import (
     MinDistance,
     PointOffset,
     RelativeIs,
+    RestsFlat,
     SameRelativePose,
     WithinReach,
     YawUpright,
@@ -36,6 +37,7 @@ from gfc.graph.core import FactorGraph, FrameMap, Node, SpatialFactor, TemporalF
 from gfc.sim.objects import KINDS
 from gfc.sim.predicates import support_frame
 from gfc.sim.scene import SceneSpec, other_arm
+from gfc.skills.place import covering
 from gfc.tasks.spec import (
     ApartSpec,
     ConstraintSpec,
@@ -65,6 +67,8 @@ TWO_HANDED_APART = 0.24
 RIGID_WEIGHT = 1e5
 CONSTRAINT_WEIGHT = 2000.0
 CW = CONSTRAINT_WEIGHT
+ANY_FACE_KINDS = ("cube",)   # kinds that rest on any face (the others only as designed)
+HANDOVER_WEIGHT = CONSTRAINT_WEIGHT / 2   # a preference, not a constraint (see skill_constraints)
 #: rotation against position in the rigid factors: ‖ΔR‖²_F / 8 ≈ θ²/4 against (Δp / 0.5 m)²
 #: at 1 would let 0.1 rad pass for 1.5 cm; the executor allows 0.05 rad and 1 cm
 RIGID_ROT_WEIGHT = 4.0
@@ -403,16 +407,15 @@ class _Builder:
                 f"reached ({c.arm}) @{c.step}", (b.action, b.nodes["effect_ee"]),
                 QuadraticEnergy(np.zeros(POSE_DIM), POSE_DIM), RIGID_WEIGHT))
         if c.skill == "regrasp":
-            # the two grippers apart on the object: on the grasps themselves (both in the
-            # object's frame), since the rigid ties make the grippers follow the grasps; on the
-            # grippers only where the giver's grasp is not a node of the plan
+            # the two grippers apart at the hand-over: a preference while sampling, below
+            # CONSTRAINT_WEIGHT so that the projection does not bend the rigid grasp ties to
+            # meet it (both grasps are read only there; the planner's clearance check ranks
+            # hand-overs whose grippers overlap last). On the grasps themselves it pushed the
+            # receiving grasp off the handle: 7 of 35 hand-overs succeeded against 15 of 36
             other = other_arm(c.arm)
-            giver_grasp = self.grasp.get(other)
-            pair = (str(giver_grasp), str(b.action)) if giver_grasp and b.action else \
-                (before[f"ee({other})"], b.nodes["effect_ee"])
             self.graph.spatial.append(SpatialFactor(
-                f"hand-over apart @{c.step}", pair,
-                MinDistance(HANDOVER_APART, planar=False), CONSTRAINT_WEIGHT))
+                f"hand-over apart @{c.step}", (before[f"ee({other})"], b.nodes["effect_ee"]),
+                MinDistance(HANDOVER_APART, planar=False), HANDOVER_WEIGHT))
         if c.skill == "place" and b.action and self.grasp.get(c.arm) and "effect_ee" in b.nodes:
             # the gripper lets go where the held object is placed, still at its grasp:
             # T(object, gripper) = X_OG (grasp read only, as in the carry)
@@ -420,6 +423,13 @@ class _Builder:
                 f"released {c.args['obj']} ({c.arm}) @{c.step}",
                 (b.nodes["effect_obj"], b.nodes["effect_ee"], str(self.grasp[c.arm])),
                 RelativeIs(RIGID_ROT_WEIGHT), RIGID_WEIGHT, reads=(str(self.grasp[c.arm]),)))
+        if c.skill == "place" and "effect_obj" in b.nodes and not covering(
+                self.kinds[c.args["obj"]], self.kinds[c.args["target"]]):
+            # the placed object rests flat (a cube on any face, the others as designed): a
+            # placement tilted by a grasp that cannot set it down flat shows as a violation
+            self.graph.spatial.append(SpatialFactor(
+                f"{c.args['obj']} rests flat @{c.step}", (b.nodes["effect_obj"],),
+                RestsFlat(any_face=self.kinds[c.args["obj"]] in ANY_FACE_KINDS), CW))
         if c.skill == "place" and self.kinds[c.args["target"]] != "table" and b.action:
             # what is executed is the action X_TO in the target's support frame: the placed
             # object is there, T(support frame, object) = X_TO
