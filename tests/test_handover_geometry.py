@@ -117,3 +117,21 @@ def test_pour_family_is_a_ring_beside_the_target() -> None:
     assert _e(e, X_d, source(mid, 0.0, tilt=0.4)) > 0.0      # the source tilted
     tilted_target = gm.make(X_d[:3, 3], gm.rot_x(0.4))
     assert _e(e, tilted_target, source(mid, 0.0)) > 0.0      # the target tilted
+
+
+
+def test_rests_flat_and_within_reach() -> None:
+    """RestsFlat: zero for the design pose (any yaw) and, ``any_face``, for a cube on its side;
+    positive once tilted. WithinReach: zero inside the radius, growing outside it."""
+    from gfc.compose.spatial import RestsFlat, WithinReach
+
+    flat, face = RestsFlat(), RestsFlat(any_face=True)
+    upright = gm.make((0.5, 0.1, 0.02), gm.rot_z(1.0))
+    on_side = gm.make((0.5, 0.1, 0.02), gm.rot_z(0.4) @ gm.rot_x(np.pi / 2))
+    tilted = gm.make((0.5, 0.1, 0.02), gm.rot_y(0.3))
+    assert _e(flat, upright) < 1e-12 and _e(face, upright) < 1e-12
+    assert _e(face, on_side) < 1e-12 < 1.0 < _e(flat, on_side)
+    assert _e(flat, tilted) > 0.05 and _e(face, tilted) > 0.05
+    reach = WithinReach((0.0, 0.5, 0.333), 0.85)
+    near, edge, far = (gm.make((0.0, 0.5 + d, 0.333)) for d in (0.5, 0.9, 1.1))
+    assert _e(reach, near) == 0.0 < _e(reach, edge) < _e(reach, far)

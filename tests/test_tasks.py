@@ -322,3 +322,23 @@ def test_placing_gripper_must_clear_the_table() -> None:
     samples[place.nodes["effect_ee"]] = gm.pose_to_vec9(
         np.stack([X_WT @ X_TO @ HAMMER_TAIL, X_WT @ X_TO @ side]))
     assert placements_clear(ct, samples).tolist() == [True, False]
+
+
+def test_ranking_counts_unmet_constraints() -> None:
+    """A candidate the projection left with a violated constraint (weight >= CONSTRAINT_WEIGHT)
+    is flagged; lighter factors (preferences) and goals are not constraints."""
+    from gfc.compose.analytic import QuadraticEnergy
+    from gfc.eval.planner import constraints_met
+    from gfc.graph.core import FactorGraph, Node, SpatialFactor, TemporalFactor
+    from gfc.tasks.compile import CONSTRAINT_WEIGHT
+
+    nodes = {"a": Node("a", 2), "b": Node("b", 2)}
+    prior = TemporalFactor("prior", ("a", "b"), GaussianFactor(np.zeros(4), np.eye(4), [2, 2],
+                                                              ["action", "effect"]),
+                           ("action", "effect"))
+    rigid = SpatialFactor("tie", ("a", "b"), QuadraticEnergy(np.zeros(2), 2), CONSTRAINT_WEIGHT)
+    pref = SpatialFactor("pref", ("a", "b"), QuadraticEnergy(np.ones(2), 2),
+                         CONSTRAINT_WEIGHT / 2)
+    layout = FactorGraph(nodes, [prior], [rigid, pref]).compile()
+    samples = {"a": np.zeros((3, 2)), "b": np.array([[0.0, 0.0], [0.005, 0.0], [0.1, 0.0]])}
+    assert constraints_met(layout, samples).tolist() == [True, True, False]

@@ -30,6 +30,10 @@ from gfc.data.store import ModelStore
 #: successes per model (the issue asks >= 100 Pick, >= 300 Move)
 DEFAULT_TARGETS = {"pick": 100, "move": 300, "place": 60, "push": 60, "pull": 60,
                    "regrasp": 150}
+#: models collected beyond their skill's default: denser data where the shipped model's own
+#: samples failed most (a mug's rim is a ring of grasps; the pot's two handles and rim)
+MODEL_TARGETS = {"pick_hammer": 500, "pick_pot": 500, "pick_mug_pink": 400,
+                 "pick_mug_green": 400}
 #: proposals per chunk (a chunk builds one World, ~0.65 s, and runs these in it)
 ATTEMPTS = {"pick": 30, "move": 30, "place": 12, "push": 16, "pull": 16, "regrasp": 16}
 MAX_CHUNKS = 400
@@ -102,7 +106,8 @@ def collect(keys: list[ModelKey], root: str | Path, *, seed: int = 0, workers: i
     for k in keys:
         st = ModelStore.open(root, k.name)
         n_att = attempts or int(st.settings.get("attempts_per_chunk") or ATTEMPTS[k.skill])
-        tgt = target if target is not None else targets[k.skill]
+        tgt = target if target is not None else \
+            (targets.get(k.name) or MODEL_TARGETS.get(k.name) or targets[k.skill])
         st.check_settings({"base_seed": seed, "attempts_per_chunk": n_att, "target_successes": tgt,
                            "skill": k.skill, **k.to_dict()})
         st.write_manifest()
