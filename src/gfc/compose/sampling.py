@@ -76,7 +76,7 @@ def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler
 def polish(layout: Layout, samples: dict[str, np.ndarray], *, steps: int = 300,
            max_step: float = 0.05, min_weight: float = 0.0,
            equal: bool = False, momentum: float = 0.9,
-           tol: float = 1e-6) -> dict[str, np.ndarray]:
+           tol: float = 1e-6, goals: bool = False) -> dict[str, np.ndarray]:
     """Gradient steps on the spatial (non-goal) energies alone, at full weight (σ = 0).
 
     The sampler's annealing caps a spatial factor's weight at about 1/(n σ_min²), so rigid-body
@@ -87,9 +87,12 @@ def polish(layout: Layout, samples: dict[str, np.ndarray], *, steps: int = 300,
     early once no candidate moves by ``tol`` in a step. Only factors of weight >=
     ``min_weight`` take part. ``equal``: every one of them at the
     heaviest one's weight (all are facts the plan must meet exactly, whatever weight the
-    sampler gave them against the skill models).
+    sampler gave them against the skill models). ``goals``: the goal factors take part too,
+    whatever their weight (a plan the projection can bring to its goal is a better plan; the
+    ranking still judges every candidate by its goal energy afterwards).
     """
-    terms = [t for t in layout.spatial if not t.goal and t.weight >= min_weight]
+    terms = [t for t in layout.spatial
+             if (goals and t.goal) or (not t.goal and t.weight >= min_weight)]
     if not terms or steps <= 0:
         return samples
     if equal:

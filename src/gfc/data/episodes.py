@@ -16,9 +16,11 @@ import time
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pybullet as pb
+from scipy.spatial.transform import Rotation
 
 from gfc import geometry as gm
 from gfc.data.models import ModelKey
@@ -267,7 +269,38 @@ SOLID_KINDS = ("cube", "hammer", "nail", "lid", "hook")
 #: extra weight of a part in the choice of where to grasp, on top of its length: a pot is
 #: carried by two hands at its handles (two hands on its rim collide over its centre), and
 #: by length the handles get one grasp in ten
-PART_WEIGHT = {("pot", "handle"): 6.0}
+PART_WEIGHT = {("pot", "handle"): 6.0, ("mug_pink", "handle"): 12.0,
+               ("mug_green", "handle"): 12.0}
+#: a part no wider than this across both horizontal sides and taller than wide is a vertical
+#: bar (a mug's handle): grasped from outside, fingers closing across it
+BAR_WIDTH = 0.02
+
+
+def is_bar(part: Any) -> bool:
+    return part.shape == "box" and max(part.size[:2]) <= BAR_WIDTH and \
+        part.size[2] > max(part.size[:2])
+
+
+def propose_bar_grasp(kind: str, part: Any, rng: np.random.Generator) -> Array:
+    """X_OG on a vertical bar: the gripper comes from outside the object (along the horizontal
+    direction from the object's axis to the bar), level or pitched down by up to 45°, fingers
+    closing across the bar, the grasp frame 2-8 mm outside the bar's centre (the fingertips
+    reach 1.1 cm past it, and a mug's wall is 1.1 cm behind its handle), anywhere along it.
+    Away from the rim, so that the opening stays free, and firm when the object is tilted."""
+    k = KINDS[kind]
+    X_OP = k.part_pose_O(part)
+    c = X_OP[:3, 3]
+    u = c[:2] / max(float(np.linalg.norm(c[:2])), 1e-9)           # outward, horizontal
+    half = max(part.size[2] / 2 - 0.012, 0.0)
+    p = c + np.array([u[0], u[1], 0.0]) * rng.uniform(0.002, 0.008)
+    p[2] += rng.uniform(-half, half)
+    a = -np.array([u[0], u[1], 0.0])                                # approach: inward
+    y = np.array([-u[1], u[0], 0.0])                                # fingers: across the bar
+    R = np.column_stack([np.cross(y, a), y, a])
+    pitch = rng.uniform(0.0, np.pi / 4)                             # from above-outside
+    R = Rotation.from_rotvec(-pitch * y).as_matrix() @ R
+    R = R @ gm.rot_z(float(rng.choice([0.0, np.pi])) + rng.normal(0.0, 0.08))
+    return gm.make(p, R)
 
 
 def propose_grasp(kind: str, rng: np.random.Generator, *, sides: bool = False) -> Array:
@@ -290,6 +323,8 @@ def propose_grasp(kind: str, rng: np.random.Generator, *, sides: bool = False) -
     w = np.array([max(p.size[:2]) * PART_WEIGHT.get((kind, p.name.rstrip("+-xyz")), 1.0)
                   for p in parts])
     part = parts[int(rng.choice(len(parts), p=w / w.sum()))]
+    if is_bar(part):
+        return propose_bar_grasp(kind, part, rng)
     X_OP = k.part_pose_O(part)
     sx, sy, sz = part.size
     axes = [i for i in (0, 1) if part.size[i] <= MAX_GRASP_WIDTH]

@@ -163,7 +163,7 @@ class GFCPlanner:
                           seed=seed, denoise=True, **self.options)
         # every candidate projected onto its constraints (no simulator), then ranked
         res.samples = polish(layout, res.samples, steps=self.polish_steps,
-                             min_weight=CONSTRAINT_WEIGHT, equal=True)
+                             min_weight=CONSTRAINT_WEIGHT, equal=True, goals=True)
         energy = goal_energies(layout, res)
         clear = handovers_clear(compiled, res.samples)
         placeable = placements_clear(compiled, res.samples)

@@ -325,7 +325,7 @@ class _Builder:
             grasps = [str(b.action) for b in step_bindings]
             self.graph.spatial.append(SpatialFactor(
                 f"two-handed grasp apart @{calls[0].step}", (grasps[0], grasps[1]),
-                MinDistance(TWO_HANDED_APART, planar=False), CONSTRAINT_WEIGHT))
+                MinDistance(TWO_HANDED_APART, planar=False), HANDOVER_WEIGHT))
         self.bindings.append(step_bindings)
         self.versions.append(dict(self.cur))
 
