@@ -158,3 +158,35 @@ def test_a_chunk_without_successes_loads_with_the_others(tmp_path: Path):
     assert d["arm"].tolist() == [0, 1] and d["chunk"].tolist() == [1, 1]
     for n in names:
         assert d[f"node/{n}"].shape == (2, 9)
+
+
+def test_mug_handle_grasps_come_from_outside_with_the_handle_between_the_fingers():
+    """A mug's handle is a vertical bar: proposals approach it from outside (level to 45° from
+    above), the handle lies between the open fingers, and no finger overlaps the mug's wall;
+    the Pick proposals grasp it about a third of the time."""
+    from gfc.data.episodes import is_bar, propose_bar_grasp, propose_grasp
+    from gfc.sim.objects import KINDS
+    from gfc.skills.regrasp import GRIPPER_BOXES_E
+
+    k = KINDS["mug_green"]
+    handle = next(p for p in k.parts if p.name == "handle")
+    assert is_bar(handle) and not any(is_bar(p) for p in k.parts if p is not handle)
+    X_OH = k.part_pose_O(handle)
+    walls = [p for p in k.parts if p.name.startswith("wall")]
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        G = propose_bar_grasp("mug_green", handle, rng)
+        a = G[:3, 2]                                       # approach, in O
+        out = X_OH[:2, 3] / np.linalg.norm(X_OH[:2, 3])
+        assert a[:2] @ out < -0.7 and -0.75 < a[2] <= 0.05
+        h_E = gm.inverse(G) @ X_OH                         # the handle in the gripper frame
+        assert abs(h_E[1, 3]) < 0.02 and abs(h_E[2, 3]) < 0.012
+        for c, hh in GRIPPER_BOXES_E[1:3]:                 # the two fingers
+            for w in walls:
+                assert not gm.boxes_overlap(G @ gm.make(c), hh, k.part_pose_O(w),
+                                            np.asarray(w.size) / 2)
+    on_handle = 0
+    for _ in range(300):
+        G = propose_grasp("mug_green", rng)
+        on_handle += np.linalg.norm(G[:2, 3] - X_OH[:2, 3]) < 0.02 and abs(G[2, 2]) < 0.75
+    assert 0.2 < on_handle / 300 < 0.5

@@ -342,3 +342,23 @@ def test_ranking_counts_unmet_constraints() -> None:
     layout = FactorGraph(nodes, [prior], [rigid, pref]).compile()
     samples = {"a": np.zeros((3, 2)), "b": np.array([[0.0, 0.0], [0.005, 0.0], [0.1, 0.0]])}
     assert constraints_met(layout, samples).tolist() == [True, True, False]
+
+
+def test_projection_can_include_the_goals() -> None:
+    """polish(goals=True) brings a candidate to its goal (here b = a + (1, 0)) as it does the
+    constraints; without it the goal's nodes stay where the sampler left them."""
+    from gfc.compose.analytic import QuadraticEnergy
+    from gfc.compose.sampling import polish
+    from gfc.graph.core import FactorGraph, Node, SpatialFactor, TemporalFactor
+
+    nodes = {"a": Node("a", 2, observed=np.zeros(2)), "u": Node("u", 1), "b": Node("b", 2)}
+    prior = TemporalFactor("prior", ("a", "u", "b"),
+                           GaussianFactor(np.zeros(5), np.eye(5), [2, 1, 2],
+                                          ["pre", "action", "effect"]),
+                           ("pre", "action", "effect"))
+    goal = SpatialFactor("goal", ("a", "b"), QuadraticEnergy(np.array([1.0, 0.0]), 2), 500.0)
+    layout = FactorGraph(nodes, [prior], [], [goal]).compile()
+    samples = {"u": np.zeros((2, 1)), "b": np.array([[0.2, 0.3], [-0.5, 0.1]])}
+    np.testing.assert_array_equal(polish(layout, samples, steps=200)["b"], samples["b"])
+    np.testing.assert_allclose(polish(layout, samples, steps=400, goals=True)["b"],
+                               [[1.0, 0.0], [1.0, 0.0]], atol=1e-4)
