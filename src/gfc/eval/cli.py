@@ -91,15 +91,19 @@ def cmd_plan(args: argparse.Namespace) -> int:
           f"{len(plan.compiled.graph.temporal)} skill factors, "
           f"{len(plan.compiled.graph.spatial)} spatial factors; sampled {args.candidates} "
           f"candidates with {args.sampler} in {plan.sample_seconds:.3f} s")
-    print(f"{'rank':>4s} {'candidate':>9s} {'goal energy':>12s}")
+    print(f"{'rank':>4s} {'candidate':>9s} {'goal energy':>12s} {'checks failed':>13s} "
+          f"{'denoising error':>15s}")
     for c in plan.candidates:
-        print(f"{c.rank:4d} {c.index:9d} {c.goal_energy:12.4f}")
+        print(f"{c.rank:4d} {c.index:9d} {c.goal_energy:12.4f} {c.checks_failed:13d} "
+              f"{c.denoising_error:15.3f}")
     record: dict[str, Any] = {
         "task": task.name, "seed": args.seed, "planner": plan.planner,
         "sample_seconds": plan.sample_seconds, "plan_seconds": plan.plan_seconds,
         "sampler": args.sampler, "steps": args.steps,
         "handovers_clear": plan.info.get("handovers_clear"),
         "candidates": [{"rank": c.rank, "index": c.index, "goal_energy": c.goal_energy,
+                        "checks_failed": c.checks_failed,
+                        "denoising_error": c.denoising_error,
                         "actions": {b.action: c.sample[b.action] for st in plan.compiled.bindings
                                     for b in st if b.action}}
                        for c in plan.candidates],

@@ -30,6 +30,8 @@ class Candidate:
     index: int                         # position in the sampler's batch
     goal_energy: float
     sample: dict[str, np.ndarray]      # node -> (dim,) values (free nodes)
+    checks_failed: int = 0             # geometric checks failed (clearance, constraints)
+    denoising_error: float = 0.0       # tie-break: lower is more typical of the skill data
 
 
 @dataclass
@@ -81,6 +83,40 @@ def constraints_met(layout: Layout, samples: dict[str, np.ndarray],
         if not term.goal and term.weight >= min_weight:
             ok &= term.energy.energy(xf[:, term.idx]).detach() <= tol
     return ok.numpy()
+
+
+#: goal energies (Σ w·d) below this count as the goal met, and tie: 3.5 mm at w = 2000
+GOAL_TIE = 0.1
+#: noise levels and draws of the denoising error that breaks ties between candidates
+TIE_SIGMAS = (0.02, 0.05, 0.1)
+TIE_DRAWS = 4
+
+
+def denoising_errors(layout: Layout, samples: dict[str, np.ndarray], *, seed: int = 0,
+                     sigmas: tuple[float, ...] = TIE_SIGMAS, draws: int = TIE_DRAWS
+                     ) -> np.ndarray:
+    """(N,) how far each candidate lies from the skill models' data: Σ over temporal factors of
+    the mean ‖ε̂(x + σε, σ) − ε‖² over the noise levels ``sigmas`` and ``draws`` noise draws,
+    the denoising score-matching loss the models were trained on (a bound on each factor's
+    negative log-likelihood, up to constants). Lower is more typical of successful skill data;
+    no simulator is involved."""
+    xf = _full(layout, samples)
+    N = xf.shape[0]
+    gen = torch.Generator().manual_seed(int(seed))
+    total = torch.zeros(N, dtype=layout.dtype)
+    with torch.no_grad():
+        for g in layout.groups:
+            K, D = g.idx.shape
+            xs = xf[:, g.idx.reshape(-1)].reshape(N, K, D)
+            if g.Q is not None:
+                xs = torch.einsum("kij,nkj->nki", g.Q, xs) + g.t        # into each factor's frame
+            for sigma in sigmas:
+                for _ in range(draws):
+                    eps = torch.randn(xs.shape, generator=gen, dtype=xs.dtype)
+                    s = g.model.score((xs + sigma * eps).reshape(N * K, D), sigma)
+                    err = (sigma * s.reshape(N, K, D) + eps).square().sum((-1, -2))
+                    total += err / (len(sigmas) * draws)
+    return total.numpy().astype(np.float64)
 
 
 #: a gripper in a plan: (pose node, grasp node or None): X_WE = X(pose) @ X(grasp)
@@ -171,9 +207,14 @@ class GFCPlanner:
         # goal satisfaction first among the candidates that fail fewest of the geometric
         # checks: meeting grippers clear, placing grippers clear of the table, constraints met
         failed = (~clear).astype(int) + (~placeable) + (~met)
-        order = np.lexsort((energy, failed))
+        # among equally good candidates (goal met, or equal goal energy) the one the skill
+        # models find most typical of their data
+        typical = denoising_errors(layout, res.samples, seed=seed)
+        goal_key = np.where(energy < GOAL_TIE, 0.0, energy)
+        order = np.lexsort((typical, goal_key, failed))
         cands = [Candidate(r, int(i), float(energy[i]),
-                           {n: a[i] for n, a in res.samples.items()})
+                           {n: a[i] for n, a in res.samples.items()}, int(failed[i]),
+                           float(typical[i]))
                  for r, i in enumerate(order)]
         return Plan(self.name, compiled, cands, res.seconds, time.perf_counter() - t0,
                     {"sampler": self.sampler, "steps": self.steps, "polish_steps":
