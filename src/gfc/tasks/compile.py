@@ -68,7 +68,9 @@ RIGID_WEIGHT = 1e5
 CONSTRAINT_WEIGHT = 2000.0
 CW = CONSTRAINT_WEIGHT
 ANY_FACE_KINDS = ("cube",)   # kinds that rest on any face (the others only as designed)
-HANDOVER_WEIGHT = CONSTRAINT_WEIGHT / 2   # a preference, not a constraint (see skill_constraints)
+#: the grippers-apart factors at a hand-over and a two-handed pick: preferences while sampling,
+#: not constraints of the projection (see skill_constraints)
+APART_WEIGHT = CONSTRAINT_WEIGHT / 2
 #: rotation against position in the rigid factors: ‖ΔR‖²_F / 8 ≈ θ²/4 against (Δp / 0.5 m)²
 #: at 1 would let 0.1 rad pass for 1.5 cm; the executor allows 0.05 rad and 1 cm
 RIGID_ROT_WEIGHT = 4.0
@@ -325,7 +327,7 @@ class _Builder:
             grasps = [str(b.action) for b in step_bindings]
             self.graph.spatial.append(SpatialFactor(
                 f"two-handed grasp apart @{calls[0].step}", (grasps[0], grasps[1]),
-                MinDistance(TWO_HANDED_APART, planar=False), HANDOVER_WEIGHT))
+                MinDistance(TWO_HANDED_APART, planar=False), APART_WEIGHT))
         self.bindings.append(step_bindings)
         self.versions.append(dict(self.cur))
 
@@ -415,7 +417,7 @@ class _Builder:
             other = other_arm(c.arm)
             self.graph.spatial.append(SpatialFactor(
                 f"hand-over apart @{c.step}", (before[f"ee({other})"], b.nodes["effect_ee"]),
-                MinDistance(HANDOVER_APART, planar=False), HANDOVER_WEIGHT))
+                MinDistance(HANDOVER_APART, planar=False), APART_WEIGHT))
         if c.skill == "place" and b.action and self.grasp.get(c.arm) and "effect_ee" in b.nodes:
             # the gripper lets go where the held object is placed, still at its grasp:
             # T(object, gripper) = X_OG (grasp read only, as in the carry)
