@@ -216,6 +216,46 @@ class YawUpright(_PoseEnergy):
         return ((R - target) ** 2).sum((-1, -2)) / 8.0
 
 
+class FootprintsApart(_PoseEnergy):
+    """Two objects' footprints on the table — rectangles (centre and half extents in each
+    object's frame, turned by its yaw) — at least ``margin`` apart: the squared penetration
+    depth of the separating-axis test (the least overlap over the four edge normals), zero
+    once some axis separates them. Tighter than circles around each footprint, which kept a
+    lid 0.47 m from a box's centre. Nodes: (A, B)."""
+
+    n_nodes = 2
+
+    def __init__(self, centre_a: Sequence[float], half_a: Sequence[float],
+                 centre_b: Sequence[float], half_b: Sequence[float], margin: float) -> None:
+        super().__init__()
+        self.centre_a, self.half_a = tuple(map(float, centre_a)), tuple(map(float, half_a))
+        self.centre_b, self.half_b = tuple(map(float, centre_b)), tuple(map(float, half_b))
+        self.margin = float(margin)
+
+    @staticmethod
+    def _rect(p: torch.Tensor, R: torch.Tensor, centre: tuple[float, ...]
+              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        u = R[:, :2, 0]
+        u = u / u.norm(dim=-1, keepdim=True).clamp_min(1e-6)            # the yaw direction
+        v = torch.stack([-u[:, 1], u[:, 0]], dim=-1)
+        c = p[:, :2] + centre[0] * u + centre[1] * v
+        return c, u, v
+
+    def energy(self, x: torch.Tensor) -> torch.Tensor:
+        (pa, Ra), (pb, Rb) = self.poses(x)
+        ca, ua, va = self._rect(pa, Ra, self.centre_a)
+        cb, ub, vb = self._rect(pb, Rb, self.centre_b)
+        (hax, hay), (hbx, hby) = self.half_a, self.half_b
+        d = cb - ca
+        overlaps = []
+        for n in (ua, va, ub, vb):
+            ra = hax * (ua * n).sum(-1).abs() + hay * (va * n).sum(-1).abs()
+            rb = hbx * (ub * n).sum(-1).abs() + hby * (vb * n).sum(-1).abs()
+            overlaps.append(ra + rb + self.margin - (d * n).sum(-1).abs())
+        depth = torch.stack(overlaps, dim=-1).min(dim=-1).values.clamp_min(0.0)
+        return (depth / POS_SCALE) ** 2
+
+
 class RestsFlat(_PoseEnergy):
     """A placed object resting as it can rest: its design "up" axis along world +z, the
     squared distance ‖R e_z − e_z‖² (0.1 rad of tilt costs 0.01); or, ``any_face``, any of

@@ -22,6 +22,7 @@ import numpy as np
 from gfc import geometry as gm
 from gfc.compose.analytic import QuadraticEnergy
 from gfc.compose.spatial import (
+    FootprintsApart,
     GripperClear,
     InRegion,
     MinDistance,
@@ -452,9 +453,8 @@ class _Builder:
             for other, kind in self.kinds.items():
                 if other in (obj, "table"):
                     continue
-                gap = footprint_radius(self.kinds[obj]) + footprint_radius(kind) + PLACE_CLEARANCE
                 self.add_energy(f"{obj} clear of {other} @{c.step}",
-                                MinDistance(gap, planar=True),
+                                footprints_apart(self.kinds[obj], kind, PLACE_CLEARANCE),
                                 (b.action, self.cur[other]), CW)
         elif c.skill == "place" and self.kinds[c.args["target"]] in ("box", "hammer_box") \
                 and self.kinds[c.args["obj"]] != "lid":   # a lid on a box covers it
@@ -568,10 +568,14 @@ def pour_aligned(kind_dst: str, kind_src: str) -> PointOffset:
                        dir_a=KINDS[kind_dst].dirs["axis"])
 
 
-def footprint_radius(kind: str) -> float:
-    """Half the diagonal of an object's footprint (its xy bounding box in its own frame)."""
-    lo, hi = KINDS[kind].aabb_O()
-    return float(np.hypot(hi[0] - lo[0], hi[1] - lo[1]) / 2)
+def footprints_apart(kind_a: str, kind_b: str, margin: float) -> FootprintsApart:
+    """Two kinds' footprints (their xy bounds in their own frames) ``margin`` apart."""
+    def rect(kind: str) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = KINDS[kind].aabb_O()
+        return (lo[:2] + hi[:2]) / 2, (hi[:2] - lo[:2]) / 2
+
+    (ca, ha), (cb, hb) = rect(kind_a), rect(kind_b)
+    return FootprintsApart(ca, ha, cb, hb, margin)
 
 
 def box_region(scene: SceneSpec, box: str, kind: str) -> tuple[np.ndarray, np.ndarray]:
