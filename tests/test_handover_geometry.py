@@ -135,3 +135,23 @@ def test_rests_flat_and_within_reach() -> None:
     reach = WithinReach((0.0, 0.5, 0.333), 0.85)
     near, edge, far = (gm.make((0.0, 0.5 + d, 0.333)) for d in (0.5, 0.9, 1.1))
     assert _e(reach, near) == 0.0 < _e(reach, edge) < _e(reach, far)
+
+
+def test_footprints_apart_by_the_separating_axes() -> None:
+    """Two rectangles side by side with a gap keep clear of each other where circles around
+    them would not; overlapping, or within the margin, they are pushed apart, deeper costing
+    more; turned by 90°, the gap is along the other axis."""
+    from gfc.compose.spatial import FootprintsApart
+
+    plate = FootprintsApart((0.0, 0.0), (0.2, 0.05), (0.0, 0.0), (0.2, 0.05), 0.02)
+    A = gm.make((0.5, 0.0, 0.01))
+    beside = gm.make((0.5, 0.13, 0.01))               # 3 cm gap along y: clear
+    close = gm.make((0.5, 0.11, 0.01))                # 1 cm gap: inside the 2 cm margin
+    deep = gm.make((0.5, 0.05, 0.01))                 # overlapping by 5 cm
+    assert _e(plate, A, beside) == 0.0
+    assert 0.0 < _e(plate, A, close) < _e(plate, A, deep)
+    ahead = gm.make((0.95, 0.0, 0.01))                # 5 cm gap end to end: clear
+    assert _e(plate, A, ahead) == 0.0
+    turned = gm.make((0.5, 0.26, 0.01), gm.rot_z(np.pi / 2))  # 1 cm from A in y
+    assert _e(plate, A, turned) > 0.0
+    assert _e(plate, A, gm.make((0.5, 0.32, 0.01), gm.rot_z(np.pi / 2))) == 0.0
