@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import torch
 
-from gfc.graph.core import Layout, SpatialTerm
+from gfc.graph.core import Layout, ModelGroup, SpatialTerm
 
 
 def annealed_weight(weight: float, sigma: float, n_nodes: int) -> float:
@@ -75,15 +75,22 @@ class ComposedField:
             xf[:, L.obs_idx] = obs
         return xf
 
+    @staticmethod
+    def group_inputs(g: ModelGroup, xf: torch.Tensor) -> torch.Tensor:
+        """The slices of one model's K instances, each in its factor's frame: (N, K, D)."""
+        K, D = g.idx.shape
+        xs = xf[:, g.idx.reshape(-1)].reshape(xf.shape[0], K, D)
+        if g.Q is not None:
+            xs = torch.einsum("kij,nkj->nki", g.Q, xs) + g.t            # into each factor's frame
+        return xs
+
     def temporal_score(self, xf: torch.Tensor, sigma: float) -> torch.Tensor:
         """Sum of all temporal factor scores, scattered into the full vector (N, dim)."""
         N = xf.shape[0]
         out = torch.zeros_like(xf)
         for g in self.layout.groups:
             K, D = g.idx.shape
-            xs = xf[:, g.idx.reshape(-1)].reshape(N, K, D)             # (N, K, D)
-            if g.Q is not None:
-                xs = torch.einsum("kij,nkj->nki", g.Q, xs) + g.t        # into each factor's frame
+            xs = self.group_inputs(g, xf)                               # (N, K, D)
             s = g.model.score(xs.reshape(N * K, D), sigma).reshape(N, K, D)
             if g.Q is not None:
                 s = torch.einsum("kij,nki->nkj", g.Q, s)                # back by Qᵀ

@@ -107,9 +107,7 @@ def denoising_errors(layout: Layout, samples: dict[str, np.ndarray], *, seed: in
     with torch.no_grad():
         for g in layout.groups:
             K, D = g.idx.shape
-            xs = xf[:, g.idx.reshape(-1)].reshape(N, K, D)
-            if g.Q is not None:
-                xs = torch.einsum("kij,nkj->nki", g.Q, xs) + g.t        # into each factor's frame
+            xs = ComposedField.group_inputs(g, xf)                      # (N, K, D)
             for sigma in sigmas:
                 for _ in range(draws):
                     eps = torch.randn(xs.shape, generator=gen, dtype=xs.dtype)
