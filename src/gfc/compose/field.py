@@ -9,8 +9,12 @@ held at their values, noised to the current σ (a fixed noise draw per candidate
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
+from gfc.compose.spatial import _PoseEnergy, vec9_to_pR
+from gfc.diffusion.factor import StackedFactors, stack_key
 from gfc.graph.core import Layout, ModelGroup, SpatialTerm
 
 
@@ -24,36 +28,144 @@ def annealed_weight(weight: float, sigma: float, n_nodes: int) -> float:
     return weight / (1.0 + n_nodes * weight * sigma**2)
 
 
-def _energy_key(term: SpatialTerm) -> tuple[object, ...]:
+def _energy_key(term: SpatialTerm, *, pose_batch: bool = False) -> tuple[object, ...]:
     """Terms whose energies are equal (same class and parameters, same slice length) share one
-    batched evaluation: the energies are row-wise, so their slices stack along the batch."""
+    batched evaluation: the energies are row-wise, so their slices stack along the batch.
+    ``pose_batch`` (the pose path of :class:`ComposedField`, which makes each parameter an
+    energy lists in ``row_params`` one row each, and reads nodes without gradient node by
+    node): those parameters and the read-only mask may differ."""
     e = term.energy
     params = []
+    skip = set(getattr(e, "row_params", ())) if pose_batch else set()
     for k, v in sorted(vars(e).items()):
+        if k in skip:
+            continue
         if isinstance(v, torch.Tensor):
             v = (tuple(v.shape), tuple(v.detach().reshape(-1).tolist()))
         params.append((k, repr(v)))
-    moves = None if term.moves is None else tuple(term.moves.tolist())
+    moves = None if term.moves is None or pose_batch else tuple(term.moves.tolist())
     return (type(e), tuple(params), int(term.idx.numel()), moves)
 
 
-def batched_terms(terms: list[SpatialTerm]) -> list[tuple[SpatialTerm, list[int]]]:
+def batched_terms(terms: list[SpatialTerm], *, pose_batch: bool = False
+                  ) -> list[tuple[SpatialTerm, list[int]]]:
     """Group terms by :func:`_energy_key`: (representative term, member positions in
     ``terms``) per group, in first-seen order."""
     groups: dict[tuple[object, ...], list[int]] = {}
     for i, t in enumerate(terms):
-        groups.setdefault(_energy_key(t), []).append(i)
+        groups.setdefault(_energy_key(t, pose_batch=pose_batch), []).append(i)
     return [(terms[m[0]], m) for m in groups.values()]
 
 
+def _pose_nodes(term: SpatialTerm) -> list[tuple[int, bool]] | None:
+    """(start in the full vector, moved) of each 9-D pose node of a pose energy's slice, or None
+    where the term is not of that form (then it takes the generic path)."""
+    e = term.energy
+    if not isinstance(e, _PoseEnergy) or term.idx.numel() != 9 * e.n_nodes:
+        return None
+    out = []
+    for i in range(e.n_nodes):
+        block = term.idx[9 * i: 9 * i + 9]
+        start = int(block[0])
+        if not torch.equal(block, torch.arange(start, start + 9)):
+            return None
+        moved = True
+        if term.moves is not None:
+            m = term.moves[9 * i: 9 * i + 9]
+            if bool((m == 0).all()):
+                moved = False
+            elif not bool((m == 1).all()):
+                return None
+        out.append((start, moved))
+    return out
+
+
+@dataclass
+class _PoseBatch:
+    """Pose terms evaluated together: every pose node they touch is turned into (p, R) once,
+    then each group of equal energies (up to row parameters) evaluates its members' rows."""
+
+    starts: torch.Tensor                       # (U * 9,) coordinates of the U pose nodes
+    n_nodes: int                               # U
+    any_read: bool                             # some term only reads some node
+    # per group: energy stacked over its members, member positions, node rows (T, n) into
+    # the table [U moved | U read-only]
+    groups: list[tuple[_PoseEnergy, list[int], torch.Tensor]]
+
+
+def _pose_batch(terms: list[SpatialTerm], nodes: list[list[tuple[int, bool]]], n: int
+                ) -> _PoseBatch:
+    starts = sorted({s for ns in nodes for s, _ in ns})
+    row = {s: i for i, s in enumerate(starts)}
+    U = len(starts)
+    groups = []
+    for rep, members in batched_terms(terms, pose_batch=True):
+        e = rep.energy
+        assert isinstance(e, _PoseEnergy)
+        stacked = e.stacked([terms[i].energy for i in members], n) if e.row_params else e
+        pos = torch.tensor([[row[s] + (0 if moved else U) for s, moved in nodes[i]]
+                            for i in members], dtype=torch.long)
+        groups.append((stacked, members, pos))
+    idx = (torch.tensor(starts, dtype=torch.long)[:, None] + torch.arange(9)).reshape(-1)
+    return _PoseBatch(idx, U, any(not m for ns in nodes for _, m in ns), groups)
+
+
+@dataclass
+class _ModelStack:
+    """Instances of learned models with networks of one shape, run as ONE stacked forward
+    pass (:class:`StackedFactors`): the members are (model group, instance) pairs."""
+
+    stacked: StackedFactors
+    idx: torch.Tensor                # (M, D) positions in the full vector, one row per member
+    Q: torch.Tensor | None           # (M, D, D) frame maps, or None when all are identity
+    t: torch.Tensor | None           # (M, D)
+
+
+def model_stacks(groups: list[ModelGroup]) -> tuple[list[_ModelStack], list[ModelGroup]]:
+    """Split a layout's model groups into stacks of learned models of one network shape (two or
+    more instances each) and the groups left to run alone."""
+    by_key: dict[tuple[object, ...], list[ModelGroup]] = {}
+    alone = []
+    for g in groups:
+        key = stack_key(g.model)
+        if key is None:
+            alone.append(g)
+        else:
+            by_key.setdefault(key, []).append(g)
+    stacks = []
+    for gs in by_key.values():
+        if sum(g.idx.shape[0] for g in gs) < 2:
+            alone.extend(gs)
+            continue
+        models = [g.model for g in gs for _ in range(g.idx.shape[0])]
+        idx = torch.cat([g.idx for g in gs])
+        Q = t = None
+        if any(g.Q is not None for g in gs):
+            K_D = [(g.idx.shape[0], g.idx.shape[1]) for g in gs]
+            Q = torch.cat([g.Q if g.Q is not None else torch.eye(D).expand(K, D, D)
+                           for g, (K, D) in zip(gs, K_D, strict=True)])
+            t = torch.cat([g.t if g.t is not None else torch.zeros(K, D)
+                           for g, (K, D) in zip(gs, K_D, strict=True)])
+        stacks.append(_ModelStack(StackedFactors(models), idx, Q, t))
+    return stacks, alone
+
+
 class ComposedField:
-    def __init__(self, layout: Layout, *, obs_noise: torch.Tensor | None = None) -> None:
+    """``stack_models``: learned models whose networks have one shape run as one stacked
+    forward pass per step (the same function; False runs each model's own forward pass)."""
+
+    def __init__(self, layout: Layout, *, obs_noise: torch.Tensor | None = None,
+                 stack_models: bool = True) -> None:
         self.layout = layout
         self.obs_noise = obs_noise   # (N, O) fixed standard-normal draw, or None for clean values
         self.evaluations = 0
+        self.stack_models = stack_models
+        self._stacks: tuple[list[_ModelStack], list[ModelGroup]] | None = None
         # per set of autograd terms: (representative, member positions, stacked index (T, D))
         self._groups: dict[tuple[int, ...],
                            list[tuple[SpatialTerm, list[int], torch.Tensor]]] = {}
+        self._pose_batches: dict[tuple[object, ...], _PoseBatch] = {}
+        self._nodes: dict[int, list[tuple[int, bool]] | None] = {}   # term id -> _pose_nodes
 
     def _batched(self, terms: list[SpatialTerm]
                  ) -> list[tuple[SpatialTerm, list[int], torch.Tensor]]:
@@ -88,7 +200,21 @@ class ComposedField:
         """Sum of all temporal factor scores, scattered into the full vector (N, dim)."""
         N = xf.shape[0]
         out = torch.zeros_like(xf)
-        for g in self.layout.groups:
+        groups = self.layout.groups
+        if self.stack_models:
+            if self._stacks is None:
+                self._stacks = model_stacks(groups)
+            stacks, groups = self._stacks
+            for st in stacks:
+                M, D = st.idx.shape
+                xs = xf[:, st.idx.reshape(-1)].reshape(N, M, D)
+                if st.Q is not None:
+                    xs = torch.einsum("mij,nmj->nmi", st.Q, xs) + st.t      # factors' frames
+                s = st.stacked.score(xs.transpose(0, 1), sigma).transpose(0, 1)  # (N, M, D)
+                if st.Q is not None:
+                    s = torch.einsum("mij,nmi->nmj", st.Q, s)               # back by Qᵀ
+                out.index_add_(1, st.idx.reshape(-1), s.reshape(N, M * D))
+        for g in groups:
             K, D = g.idx.shape
             xs = self.group_inputs(g, xf)                               # (N, K, D)
             s = g.model.score(xs.reshape(N * K, D), sigma).reshape(N, K, D)
@@ -117,11 +243,18 @@ class ComposedField:
                 auto.append((term, w))
         if auto:
             N = xf.shape[0]
-            ws = [w for _, w in auto]
+            nodes = [self._nodes[id(t)] if id(t) in self._nodes
+                     else self._nodes.setdefault(id(t), _pose_nodes(t)) for t, _ in auto]
+            pose = [a for a, ns in zip(auto, nodes, strict=True) if ns is not None]
+            rest = [a for a, ns in zip(auto, nodes, strict=True) if ns is None]
             with torch.enable_grad():
                 xg = xf.detach().requires_grad_(True)
                 total = xg.new_zeros(())
-                for rep, members, idx in self._batched([t for t, _ in auto]):
+                if pose:
+                    total = total + self._pose_energy(
+                        xg, pose, [ns for ns in nodes if ns is not None])
+                ws = [w for _, w in rest]
+                for rep, members, idx in self._batched([t for t, _ in rest]):
                     T, D = idx.shape
                     xs = xg[:, idx.reshape(-1)].reshape(N, T, D).transpose(0, 1)  # (T, N, D)
                     if rep.moves is not None:   # read-only coordinates: no gradient
@@ -133,6 +266,32 @@ class ComposedField:
                 (g,) = torch.autograd.grad(total, xg)
             out = out - g
         return out
+
+    def _pose_energy(self, xg: torch.Tensor, auto: list[tuple[SpatialTerm, float]],
+                     nodes: list[list[tuple[int, bool]]]) -> torch.Tensor:
+        """Σ w d over pose terms: one Gram–Schmidt pass over every pose node they touch, then
+        one evaluation per group of equal energies (row parameters one row each)."""
+        N = xg.shape[0]
+        terms = [t for t, _ in auto]
+        key = (N, *(id(t) for t in terms))
+        batch = self._pose_batches.get(key)
+        if batch is None:   # depends on the terms and N only, not on σ or x
+            batch = self._pose_batches[key] = _pose_batch(terms, nodes, N)
+        U = batch.n_nodes
+        p, R = vec9_to_pR(xg[:, batch.starts].reshape(N * U, 9))
+        p, R = p.reshape(N, U, 3), R.reshape(N, U, 3, 3)
+        if batch.any_read:   # read-only nodes: the same poses, without gradient
+            p, R = torch.cat([p, p.detach()], 1), torch.cat([R, R.detach()], 1)
+        total = xg.new_zeros(())
+        for energy, members, pos in batch.groups:
+            T, n = pos.shape
+            flat = pos.reshape(-1)
+            pg = p[:, flat].reshape(N, T, n, 3).transpose(0, 1).reshape(T * N, n, 3)
+            Rg = R[:, flat].reshape(N, T, n, 3, 3).transpose(0, 1).reshape(T * N, n, 3, 3)
+            e = energy.energy_poses([(pg[:, i], Rg[:, i]) for i in range(n)]).reshape(T, N)
+            w = torch.tensor([auto[i][1] for i in members], dtype=xg.dtype)
+            total = total + (w[:, None] * e).sum()
+        return total
 
     def __call__(self, x: torch.Tensor, sigma: float) -> torch.Tensor:
         self.evaluations += 1

@@ -14,6 +14,7 @@ quaternions q₁, q₂, the quaternion distance, without its sign ambiguity).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 
 import torch
@@ -32,14 +33,31 @@ def vec9_to_pR(v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return p, torch.stack([b1, b2, b3], dim=-1)
 
 
-def _t(x: Sequence[float] | torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+def _t(x: Sequence[float] | float | torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     return torch.as_tensor(x, dtype=like.dtype)
 
 
+def _rotate(R: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """R v for rotations R (N, 3, 3) and a vector v (3,) shared by all rows or one per row
+    (N, 3) -> (N, 3)."""
+    return R @ v if v.ndim == 1 else (R @ v.unsqueeze(-1)).squeeze(-1)
+
+
+Poses = Sequence[tuple[torch.Tensor, torch.Tensor]]
+
+
 class _PoseEnergy:
-    """Base: ``n`` pose nodes of 9 dims each; ``energy`` receives (N, 9n)."""
+    """Base: ``n`` pose nodes of 9 dims each; ``energy`` receives (N, 9n), ``energy_poses``
+    the nodes' (positions (N, 3) in metres, rotations (N, 3, 3)).
+
+    ``row_params`` names the numeric parameters (floats or float tuples) that may differ
+    between terms evaluated in one batch: :meth:`stacked` turns them into one row each, so
+    that the sampler evaluates, e.g., every reach limit of a plan, left and right shoulder
+    alike, in one call.
+    """
 
     n_nodes = 1
+    row_params: tuple[str, ...] = ()
 
     def __init__(self) -> None:
         self.node_dims = (9,) * self.n_nodes
@@ -47,8 +65,21 @@ class _PoseEnergy:
     def poses(self, x: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
         return [vec9_to_pR(x[:, 9 * i: 9 * i + 9]) for i in range(self.n_nodes)]
 
-    def energy(self, x: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
+    def energy(self, x: torch.Tensor) -> torch.Tensor:
+        return self.energy_poses(self.poses(x))
+
+    def energy_poses(self, poses: Poses) -> torch.Tensor:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def stacked(self, members: Sequence[_PoseEnergy], rows: int) -> _PoseEnergy:
+        """This energy with each row parameter replaced by a tensor holding ``members[i]``'s
+        value in rows [i·rows, (i+1)·rows) — the member-major order of a batch of ``rows``
+        candidates per member. Members must differ from this energy in row parameters only."""
+        out = copy.copy(self)
+        for name in self.row_params:
+            v = torch.tensor([getattr(m, name) for m in members], dtype=torch.float64)
+            setattr(out, name, v.repeat_interleave(rows, dim=0))
+        return out
 
 
 def _unit_sq(p: torch.Tensor) -> torch.Tensor:
@@ -81,8 +112,9 @@ class PointOffset(_PoseEnergy):
         #: (then ``offset`` and ``slack`` act on the height only)
         self.ring = ring
 
-    def energy(self, x: torch.Tensor) -> torch.Tensor:
-        (pa, Ra), (pb, Rb) = self.poses(x)
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        (pa, Ra), (pb, Rb) = poses
+        x = pa
         fa = pa + Ra @ _t(self.point_a, x)
         fb = pb + Rb @ _t(self.point_b, x)
         delta = fb - fa - _t(self.offset, x)
@@ -119,8 +151,8 @@ class SameRelativePose(_PoseEnergy):
         RaT = Ra.transpose(-1, -2)
         return (RaT @ (pb - pa).unsqueeze(-1)).squeeze(-1), RaT @ Rb
 
-    def energy(self, x: torch.Tensor) -> torch.Tensor:
-        (pa1, Ra1), (pb1, Rb1), (pa2, Ra2), (pb2, Rb2) = self.poses(x)
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        (pa1, Ra1), (pb1, Rb1), (pa2, Ra2), (pb2, Rb2) = poses
         p1, R1 = self._rel(pa1, Ra1, pb1, Rb1)
         p2, R2 = self._rel(pa2, Ra2, pb2, Rb2)
         return _unit_sq(p1 - p2) + self.rot_weight * ((R1 - R2) ** 2).sum((-1, -2)) / 8.0
@@ -133,6 +165,7 @@ class RelativeIs(_PoseEnergy):
     its floor's top face, is the box's frame so displaced)."""
 
     n_nodes = 3
+    row_params = ("rot_weight", "offset_A")
 
     def __init__(self, rot_weight: float = 1.0,
                  offset_A: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
@@ -140,10 +173,10 @@ class RelativeIs(_PoseEnergy):
         self.rot_weight = rot_weight
         self.offset_A = tuple(float(v) for v in offset_A)
 
-    def energy(self, x: torch.Tensor) -> torch.Tensor:
-        (pa, Ra), (pb, Rb), (pg, Rg) = self.poses(x)
-        if any(self.offset_A):
-            pa = pa + Ra @ _t(self.offset_A, x)
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        (pa, Ra), (pb, Rb), (pg, Rg) = poses
+        if isinstance(self.offset_A, torch.Tensor) or any(self.offset_A):
+            pa = pa + _rotate(Ra, _t(self.offset_A, pa))
         p, R = SameRelativePose._rel(pa, Ra, pb, Rb)
         return _unit_sq(p - pg) + self.rot_weight * ((R - Rg) ** 2).sum((-1, -2)) / 8.0
 
@@ -156,9 +189,9 @@ class InRegion(_PoseEnergy):
         super().__init__()
         self.lo, self.hi = lo, hi
 
-    def energy(self, x: torch.Tensor) -> torch.Tensor:
-        ((p, _),) = self.poses(x)
-        lo, hi = _t(self.lo, x), _t(self.hi, x)
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        ((p, _),) = poses
+        lo, hi = _t(self.lo, p), _t(self.hi, p)
         out = (lo - p).clamp_min(0.0) + (p - hi).clamp_min(0.0)
         return _unit_sq(out)
 
@@ -176,9 +209,9 @@ class MinDistance(_PoseEnergy):
         self.distance, self.planar = distance, planar
         self.point_a, self.point_b = point_a, point_b
 
-    def energy(self, x: torch.Tensor) -> torch.Tensor:
-        (pa, Ra), (pb, Rb) = self.poses(x)
-        d = (pb + Rb @ _t(self.point_b, x)) - (pa + Ra @ _t(self.point_a, x))
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        (pa, Ra), (pb, Rb) = poses
+        d = (pb + Rb @ _t(self.point_b, pa)) - (pa + Ra @ _t(self.point_a, pa))
         if self.planar:
             d = d[:, :2]
         dist = d.norm(dim=-1).clamp_min(1e-9)
@@ -190,15 +223,17 @@ class WithinReach(_PoseEnergy):
     the squared excess distance, zero inside. The arm's reach limit, which a skill model knows
     only as far as its data goes."""
 
+    row_params = ("centre", "radius")
+
     def __init__(self, centre: Sequence[float], radius: float) -> None:
         super().__init__()
         self.centre = tuple(float(v) for v in centre)
         self.radius = float(radius)
 
-    def energy(self, x: torch.Tensor) -> torch.Tensor:
-        ((p, _),) = self.poses(x)
-        dist = ((p - _t(self.centre, x)).square().sum(-1) + 1e-12).sqrt()
-        return ((dist - self.radius).clamp_min(0.0) / POS_SCALE) ** 2
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        ((p, _),) = poses
+        dist = ((p - _t(self.centre, p)).square().sum(-1) + 1e-12).sqrt()
+        return ((dist - _t(self.radius, p)).clamp_min(0.0) / POS_SCALE) ** 2
 
 
 class YawUpright(_PoseEnergy):
@@ -208,11 +243,11 @@ class YawUpright(_PoseEnergy):
         super().__init__()
         self.yaw = float(yaw)
 
-    def energy(self, x: torch.Tensor) -> torch.Tensor:
-        ((_, R),) = self.poses(x)
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        ((_, R),) = poses
         c, s = torch.cos(torch.tensor(self.yaw)), torch.sin(torch.tensor(self.yaw))
         target = torch.stack([torch.stack([c, -s, c * 0]), torch.stack([s, c, c * 0]),
-                              torch.stack([c * 0, c * 0, c * 0 + 1])]).to(x.dtype)
+                              torch.stack([c * 0, c * 0, c * 0 + 1])]).to(R.dtype)
         return ((R - target) ** 2).sum((-1, -2)) / 8.0
 
 
@@ -224,6 +259,7 @@ class FootprintsApart(_PoseEnergy):
     lid 0.47 m from a box's centre. Nodes: (A, B)."""
 
     n_nodes = 2
+    row_params = ("centre_a", "half_a", "centre_b", "half_b", "margin")
 
     def __init__(self, centre_a: Sequence[float], half_a: Sequence[float],
                  centre_b: Sequence[float], half_b: Sequence[float], margin: float) -> None:
@@ -233,25 +269,28 @@ class FootprintsApart(_PoseEnergy):
         self.margin = float(margin)
 
     @staticmethod
-    def _rect(p: torch.Tensor, R: torch.Tensor, centre: tuple[float, ...]
+    def _rect(p: torch.Tensor, R: torch.Tensor, centre: torch.Tensor
               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        # centre: (2,) or one per row (N, 2)
         u = R[:, :2, 0]
         u = u / u.norm(dim=-1, keepdim=True).clamp_min(1e-6)            # the yaw direction
         v = torch.stack([-u[:, 1], u[:, 0]], dim=-1)
-        c = p[:, :2] + centre[0] * u + centre[1] * v
+        c = p[:, :2] + centre[..., 0:1] * u + centre[..., 1:2] * v
         return c, u, v
 
-    def energy(self, x: torch.Tensor) -> torch.Tensor:
-        (pa, Ra), (pb, Rb) = self.poses(x)
-        ca, ua, va = self._rect(pa, Ra, self.centre_a)
-        cb, ub, vb = self._rect(pb, Rb, self.centre_b)
-        (hax, hay), (hbx, hby) = self.half_a, self.half_b
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        (pa, Ra), (pb, Rb) = poses
+        ca, ua, va = self._rect(pa, Ra, _t(self.centre_a, pa))
+        cb, ub, vb = self._rect(pb, Rb, _t(self.centre_b, pa))
+        half_a, half_b = _t(self.half_a, pa), _t(self.half_b, pa)
+        hax, hay, hbx, hby = half_a[..., 0], half_a[..., 1], half_b[..., 0], half_b[..., 1]
+        margin = _t(self.margin, pa)
         d = cb - ca
         overlaps = []
         for n in (ua, va, ub, vb):
             ra = hax * (ua * n).sum(-1).abs() + hay * (va * n).sum(-1).abs()
             rb = hbx * (ub * n).sum(-1).abs() + hby * (vb * n).sum(-1).abs()
-            overlaps.append(ra + rb + self.margin - (d * n).sum(-1).abs())
+            overlaps.append(ra + rb + margin - (d * n).sum(-1).abs())
         depth = torch.stack(overlaps, dim=-1).min(dim=-1).values.clamp_min(0.0)
         return (depth / POS_SCALE) ** 2
 
@@ -266,12 +305,12 @@ class RestsFlat(_PoseEnergy):
         super().__init__()
         self.any_face = any_face
 
-    def energy(self, x: torch.Tensor) -> torch.Tensor:
-        ((_, R),) = self.poses(x)
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        ((_, R),) = poses
         if self.any_face:
             c2 = R[:, 2, :].square()
             return (c2 * (1.0 - c2)).sum(-1)
-        return (R[:, :, 2] - _t((0.0, 0.0, 1.0), x)).square().sum(-1)
+        return (R[:, :, 2] - _t((0.0, 0.0, 1.0), R)).square().sum(-1)
 
 
 class GripperClear(_PoseEnergy):
@@ -294,15 +333,36 @@ class GripperClear(_PoseEnergy):
         self.sphere_r = torch.tensor([float(r) for _, r in spheres_O], dtype=f64)  # (S,)
         self.margin = margin
 
-    def energy(self, x: torch.Tensor) -> torch.Tensor:
-        (pe, Re), (po, Ro) = self.poses(x)
+    #: the object's spheres may differ between terms of one batch (see :meth:`stacked`)
+    row_params = ("sphere_c", "sphere_r")
+
+    def stacked(self, members: Sequence[_PoseEnergy], rows: int) -> _PoseEnergy:
+        """Every member's spheres, one set per row, padded to the largest set with spheres of
+        radius −1 m (they never reach a box, so they add nothing)."""
+        out = copy.copy(self)
+        assert all(isinstance(m, GripperClear) for m in members)
+        S = max(int(m.sphere_r.numel()) for m in members)          # type: ignore[attr-defined]
+        c = torch.zeros(len(members), S, 3, dtype=torch.float64)
+        r = torch.full((len(members), S), -1.0, dtype=torch.float64)
+        for i, m in enumerate(members):
+            k = int(m.sphere_r.numel())                              # type: ignore[attr-defined]
+            c[i, :k], r[i, :k] = m.sphere_c, m.sphere_r              # type: ignore[attr-defined]
+        out.sphere_c = c.repeat_interleave(rows, dim=0)              # (M·rows, S, 3)
+        out.sphere_r = r.repeat_interleave(rows, dim=0)              # (M·rows, S)
+        return out
+
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        (pe, Re), (po, Ro) = poses
+        x = pe
         c_O, r = self.sphere_c.to(x.dtype), self.sphere_r.to(x.dtype)
-        centres_W = po[:, None, :] + torch.einsum("nij,sj->nsi", Ro, c_O)
+        spec = "nij,sj->nsi" if c_O.ndim == 2 else "nij,nsj->nsi"    # shared or one set per row
+        centres_W = po[:, None, :] + torch.einsum(spec, Ro, c_O)
         q_E = torch.einsum("nji,nsj->nsi", Re, centres_W - pe[:, None, :])  # (N, S, 3) in E
         bc, bh = self.box_c.to(x.dtype), self.box_h.to(x.dtype)
         d = (q_E[:, :, None, :] - bc).abs() - bh                         # (N, S, K, 3)
         outside = (d.clamp_min(0.0).square().sum(-1) + 1e-12).sqrt()
         inside = d.max(dim=-1).values.clamp_max(0.0)
         sdf = outside + inside                                           # (N, S, K)
-        depth = (r[None, :, None] + self.margin - sdf).clamp_min(0.0)
+        r = r[None, :, None] if r.ndim == 1 else r[:, :, None]
+        depth = (r + self.margin - sdf).clamp_min(0.0)
         return ((depth / POS_SCALE) ** 2).sum((-1, -2))

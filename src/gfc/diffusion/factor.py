@@ -7,6 +7,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
+import torch.nn.functional as F
+from torch import nn
 
 from gfc.diffusion.checkpoint import read_checkpoint
 from gfc.diffusion.network import PRECONDITIONINGS, Conditioning, ScoreNet, build_network
@@ -154,3 +156,110 @@ def load_learned_factor(path: str | Path, *,
     if expected_node_dims is not None:
         factor.check_node_dims(expected_node_dims)
     return factor
+
+
+def stack_key(model: object) -> tuple[object, ...] | None:
+    """Learned factors with equal keys have networks of one shape (settings, tokens, dims,
+    output scaling): :class:`StackedFactors` evaluates them together. None: not stackable."""
+    if not isinstance(model, LearnedFactor) or model.network._folded is None:
+        return None
+    net = model.network
+    shape = tuple(sorted((k, v) for k, v in net.settings.items() if k != "dropout"))  # eval
+    return (shape, len(net.nodes), net.dim, net.sigma_data, net.preconditioning)
+
+
+class StackedFactors:
+    """Several learned factors whose networks have one shape, evaluated in ONE batched forward
+    pass: their weights are stacked along a leading member axis and every matmul becomes a
+    batched matmul, so M models cost about one model's Python and dispatch overhead. A factor
+    may appear more than once (one member per instance of it in a plan).
+
+    ``eps(x, sigma)``: x (M, B, dim), row m for ``factors[m]`` -> ε̂ (M, B, dim), the same
+    function as each factor's own :meth:`LearnedFactor.eps` (up to float rounding).
+    """
+
+    def __init__(self, factors: Sequence[LearnedFactor]) -> None:
+        keys = {stack_key(f) for f in factors}
+        if not factors or None in keys or len(keys) != 1:
+            raise ValueError("StackedFactors needs learned factors whose networks have one shape")
+        self.factors = list(factors)
+        nets = [f.network for f in factors]
+        net = nets[0]
+        self.tokens, self.dim, self.hidden = len(net.nodes), net.dim, net.hidden_size
+        self.heads = int(net.settings["num_heads"])
+
+        def stack(get: Any) -> torch.Tensor:
+            return torch.stack([get(n).detach() for n in nets]).to(torch.float32)
+
+        folded = [n._folded for n in nets]
+        self.w_enc = torch.stack([f[0] for f in folded])                  # (M, D, T·H)
+        self.b_enc = torch.stack([f[1] for f in folded])[:, None]         # (M, 1, T·H)
+        self.w_dec = torch.stack([f[2] for f in folded])                  # (M, T·H, D)
+        self.b_dec = torch.stack([f[3] for f in folded])[:, None]         # (M, 1, D)
+        self.blocks = []
+        for b in range(len(net.blocks)):
+            def lin(name: str, b: int = b) -> tuple[torch.Tensor, torch.Tensor]:
+                def module(n: ScoreNet) -> nn.Linear:
+                    mod: Any = n.blocks[b]
+                    for part in name.split("."):
+                        mod = getattr(mod, part)
+                    return mod
+                return (stack(lambda n: module(n).weight.T),               # (M, in, out)
+                        stack(lambda n: module(n).bias)[:, None])          # (M, 1, out)
+            self.blocks.append((lin("attn.qkv"), lin("attn.proj"), lin("mlp.fc1"),
+                                lin("mlp.fc2")))
+        self._cond: dict[float, tuple[torch.Tensor, ...]] = {}
+
+    def _conditioning(self, sigma: float) -> tuple[torch.Tensor, ...]:
+        """c_in, c_skip, c_out (shared: one σ_data) and the members' adaLN modulations, each
+        (M, 1, 1, H): per block 6, then the final layer's 2."""
+        cond = self._cond.get(sigma)
+        if cond is None:
+            if len(self._cond) >= _COND_CACHE_SIZE:
+                self._cond.clear()
+            cs = [f._conditioning(sigma) for f in self.factors]
+            flat = [[*(m for block in c.blocks for m in block), *c.final] for c in cs]
+            mods = [torch.stack([f[j] for f in flat])[:, None] for j in range(len(flat[0]))]
+            cond = self._cond[sigma] = (cs[0].c_in, cs[0].c_skip, cs[0].c_out, *mods)
+        return cond
+
+    def eps(self, x: torch.Tensor, sigma: float) -> torch.Tensor:
+        M, B, D = x.shape
+        if M != len(self.factors) or D != self.dim:
+            raise ValueError(f"expected x of shape ({len(self.factors)}, B, {self.dim}), got "
+                             f"{tuple(x.shape)}")
+        T, H = self.tokens, self.hidden
+        threads = torch.get_num_threads()
+        if INFERENCE_THREADS is not None and INFERENCE_THREADS != threads:
+            torch.set_num_threads(INFERENCE_THREADS)
+        try:
+            with torch.no_grad():
+                c_in, c_skip, c_out, *mods = self._conditioning(float(sigma))
+                x32 = x.to(torch.float32)
+                tok = torch.baddbmm(self.b_enc, x32 * c_in, self.w_enc).view(M, B, T, H)
+                for i, ((qkv_w, qkv_b), (proj_w, proj_b), (fc1_w, fc1_b), (fc2_w, fc2_b)) in \
+                        enumerate(self.blocks):
+                    shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = mods[6 * i: 6 * i + 6]
+                    y = F.layer_norm(tok, (H,), eps=1e-6) * (1 + scale_a) + shift_a
+                    qkv = torch.baddbmm(qkv_b, y.view(M, B * T, H), qkv_w)
+                    qkv = qkv.view(M * B, T, 3, self.heads, H // self.heads)
+                    q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)   # (M·B, heads, T, H/heads)
+                    a = F.scaled_dot_product_attention(q, k, v).transpose(1, 2)
+                    a = torch.baddbmm(proj_b, a.reshape(M, B * T, H), proj_w)
+                    tok = tok + gate_a * a.view(M, B, T, H)
+                    y = F.layer_norm(tok, (H,), eps=1e-6) * (1 + scale_m) + shift_m
+                    y = F.gelu(torch.baddbmm(fc1_b, y.view(M, B * T, H), fc1_w),
+                               approximate="tanh")
+                    tok = tok + gate_m * torch.baddbmm(fc2_b, y, fc2_w).view(M, B, T, H)
+                shift, scale = mods[-2:]
+                y = F.layer_norm(tok, (H,), eps=1e-6) * (1 + scale) + shift
+                out = torch.baddbmm(self.b_dec, y.reshape(M, B, T * H), self.w_dec)
+                eps = c_skip * x32 - c_out * out
+        finally:
+            if torch.get_num_threads() != threads:
+                torch.set_num_threads(threads)
+        return eps.to(x.dtype)
+
+    def score(self, x: torch.Tensor, sigma: float) -> torch.Tensor:
+        """−ε̂/σ for every member: x (M, B, dim) -> (M, B, dim)."""
+        return self.eps(x, sigma) / (-float(sigma))
