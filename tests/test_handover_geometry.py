@@ -135,6 +135,14 @@ def test_rests_flat_and_within_reach() -> None:
     reach = WithinReach((0.0, 0.5, 0.333), 0.85)
     near, edge, far = (gm.make((0.0, 0.5 + d, 0.333)) for d in (0.5, 0.9, 1.1))
     assert _e(reach, near) == 0.0 < _e(reach, edge) < _e(reach, far)
+    # the wrist 0.21 m behind the grasp frame: at one grasp position 0.85 m from the shoulder,
+    # a hand reaching outward (approach +y, wrist 0.64 m out) is within 0.8 m, a hand
+    # pointing back at the shoulder (wrist 1.06 m out) is not
+    wrist = WithinReach((0.0, 0.5, 0.333), 0.80, (0.0, 0.0, -0.21))
+    outward = gm.make((0.0, 1.35, 0.333), gm.rot_x(-np.pi / 2))    # E's z along world +y
+    back = gm.make((0.0, 1.35, 0.333), gm.rot_x(np.pi / 2))        # E's z along world -y
+    assert _e(wrist, outward) == 0.0 < _e(wrist, back)
+    assert _e(reach, outward) > 0.0      # the grasp-frame limit would refuse both
 
 
 def test_footprints_apart_by_the_separating_axes() -> None:
@@ -155,3 +163,50 @@ def test_footprints_apart_by_the_separating_axes() -> None:
     turned = gm.make((0.5, 0.26, 0.01), gm.rot_z(np.pi / 2))  # 1 cm from A in y
     assert _e(plate, A, turned) > 0.0
     assert _e(plate, A, gm.make((0.5, 0.32, 0.01), gm.rot_z(np.pi / 2))) == 0.0
+
+
+def _sat_depth(X_A: np.ndarray, h_A: np.ndarray, X_B: np.ndarray, h_B: np.ndarray) -> float:
+    """Penetration depth of two oriented boxes: the least overlap over the 15 axes (numpy)."""
+    RA, RB, d = X_A[:3, :3], X_B[:3, :3], X_B[:3, 3] - X_A[:3, 3]
+    axes = [RA[:, i] for i in range(3)] + [RB[:, i] for i in range(3)]
+    for i in range(3):
+        for j in range(3):
+            c = np.cross(RA[:, i], RB[:, j])
+            if np.linalg.norm(c) > 1e-6:
+                axes.append(c / np.linalg.norm(c))
+    return max(0.0, min(float(np.sum(h_A * np.abs(RA.T @ u)) + np.sum(h_B * np.abs(RB.T @ u))
+                              - abs(d @ u)) for u in axes))
+
+
+def test_grasp_clear_is_the_boxes_penetration_depth() -> None:
+    """GraspClear equals Σ depth² over (gripper box, part) pairs of an independent
+    separating-axis computation, is zero exactly when no box overlaps (gm.boxes_overlap), and
+    tells a grasp that closes on the pot's wall from one that puts a finger in it."""
+    from gfc.compose.spatial import GraspClear, part_boxes_O
+    from gfc.geometry import POS_SCALE
+    from gfc.sim.objects import KINDS
+    from gfc.skills.regrasp import GRIPPER_BOXES_E
+
+    parts = part_boxes_O(KINDS["pot"])
+    energy = GraspClear(GRIPPER_BOXES_E, parts, 0.0)
+    rng = np.random.default_rng(0)
+    n_clear = 0
+    for _ in range(30):
+        X = gm.make(rng.normal(0.0, 0.08, 3), gm.rpy_to_matrix(rng.uniform(-3, 3, 3)))
+        pairs = [(X @ gm.make(c), np.asarray(h), np.asarray(XB), np.asarray(hb))
+                 for c, h in GRIPPER_BOXES_E for XB, hb in parts]
+        want = sum(_sat_depth(*pr_) ** 2 for pr_ in pairs) / POS_SCALE**2
+        got = _e(energy, X)
+        assert abs(got - want) <= 1e-9 + 1e-9 * want
+        overlapping = any(gm.boxes_overlap(a, ha, b, hb) for a, ha, b, hb in pairs)
+        assert (got > 0) == overlapping
+        n_clear += not overlapping
+    assert 0 < n_clear < 30, "the random grasps should include clear and colliding ones"
+    # top-down on the rim of a pot wall segment, the wall between the fingers, and the same
+    # grasp 1.5 cm inward (the finger in the wall)
+    X_wall, h_wall = (np.asarray(v) for v in max(parts, key=lambda p: p[0][0, 3]))
+    top = X_wall[:3, 3] + X_wall[:3, :3] @ np.array([0.0, 0.0, h_wall[2]])
+    down = gm.rot_x(np.pi) @ gm.rot_z(np.pi / 2)    # approach -z, fingers closing along x
+    on_wall = gm.make(top - np.array([0.0, 0.0, 0.02]), down)
+    assert _e(energy, on_wall) == 0.0
+    assert _e(energy, gm.make(top - np.array([0.015 + 0.02, 0.0, 0.02]), down)) > 0.0

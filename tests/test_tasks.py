@@ -186,6 +186,16 @@ def test_polish_makes_rigid_constraints_exact() -> None:
     assert rigid
     for n in rigid:
         assert after[n].max() < 1e-6 < before[n].max(), n
+    # as the planner projects (every constraint at one weight), the fingers end out of the
+    # pot's walls too
+    from gfc.eval.planner import CONSTRAINT_WEIGHT
+
+    planned = energies(polish(layout, res.samples, steps=120, min_weight=CONSTRAINT_WEIGHT,
+                              equal=True, goals=True))
+    clear = [n for n in planned if n.startswith("grasp clear of pot")]
+    assert len(clear) == 2
+    for n in clear:
+        assert planned[n].max() < 1e-6, n
     # nodes no constraint touches do not move
     touched = {n for t in ct.graph.spatial for n in t.nodes}
     for n, a in polished.items():
@@ -226,7 +236,30 @@ def test_handover_clearance_ranks_overlapping_grippers_last() -> None:
     assert handovers_clear(cp, samples).tolist() == [False, True]
 
 
-@pytest.mark.slow
+def test_two_handed_grasps_apart_by_the_grippers_geometry() -> None:
+    """The two grasps of a two-handed pick keep the hands' boxes apart: zero for the pot's two
+    handles, positive for two hands side by side on the rim, however near or far the grasp
+    frames are (a distance between them cannot tell)."""
+    import torch
+
+    from gfc.skills.scripted import pot_handle_grasp
+
+    pot = load_task(task_path("pot_reorient"))
+    cp = compile_task(pot, make_task_scene(pot.scene, 0), StubLibrary())
+    (term,) = [f for f in cp.graph.spatial if f.name.startswith("two-handed grasp apart")]
+
+    def e(X_a: np.ndarray, X_b: np.ndarray) -> float:
+        x = np.concatenate([gm.pose_to_vec9(X_a), gm.pose_to_vec9(X_b)])
+        return float(term.energy.energy(torch.tensor(x)[None])[0])
+
+    handles = pot_handle_grasp("+"), pot_handle_grasp("-")
+    assert e(*handles) == 0.0
+    # 12 cm apart along the fingers' axis the hands overlap; 20 cm apart along the hand's
+    # thin axis they do not (hand and wrist 12 cm thick, covered by spheres, and the margin),
+    # where 24 cm between the grasp frames was required before
+    assert e(handles[0], handles[0] @ gm.make((0.0, 0.12, 0.0))) > 0.0
+    assert e(handles[0], handles[0] @ gm.make((0.20, 0.0, 0.0))) == 0.0
+
 def test_hand_set_parameters_execute_pot_reorient() -> None:
     """Through the planner's execution path, a two-arm carry reads its move targets with the
     grasps the plan assumed (the pick actions), and reaches the goal yaw."""

@@ -219,19 +219,24 @@ class MinDistance(_PoseEnergy):
 
 
 class WithinReach(_PoseEnergy):
-    """A gripper position within ``radius`` of a fixed point (an arm's shoulder, world frame):
-    the squared excess distance, zero inside. The arm's reach limit, which a skill model knows
+    """A point of the node (``point``, in its own frame: e.g. a gripper's wrist, behind its
+    grasp frame) within ``radius`` of a fixed point (an arm's shoulder, world frame): the
+    squared excess distance, zero inside. The arm's reach limit, which a skill model knows
     only as far as its data goes."""
 
-    row_params = ("centre", "radius")
+    row_params = ("centre", "radius", "point")
 
-    def __init__(self, centre: Sequence[float], radius: float) -> None:
+    def __init__(self, centre: Sequence[float], radius: float,
+                 point: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
         super().__init__()
         self.centre = tuple(float(v) for v in centre)
         self.radius = float(radius)
+        self.point = tuple(float(v) for v in point)
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:
-        ((p, _),) = poses
+        ((p, R),) = poses
+        if isinstance(self.point, torch.Tensor) or any(self.point):
+            p = p + _rotate(R, _t(self.point, p))
         dist = ((p - _t(self.centre, p)).square().sum(-1) + 1e-12).sqrt()
         return ((dist - _t(self.radius, p)).clamp_min(0.0) / POS_SCALE) ** 2
 
@@ -366,3 +371,93 @@ class GripperClear(_PoseEnergy):
         r = r[None, :, None] if r.ndim == 1 else r[:, :, None]
         depth = (r + self.margin - sdf).clamp_min(0.0)
         return ((depth / POS_SCALE) ** 2).sum((-1, -2))
+
+
+class GraspClear(_PoseEnergy):
+    """A grasp X_OG (the node: the gripper's grasp frame in the object's frame) whose open
+    hand and fingers keep ``margin`` from the object's own parts: the squared penetration
+    depth of the separating-axis test (the least overlap over the 15 candidate axes) summed
+    over every (gripper box, part box) pair, zero once some axis separates each pair. The part
+    between the fingers is free, so a grasp that closes on a pot's wall costs nothing while
+    one that puts a finger in it does. Boxes exactly, where spheres around them are too coarse
+    for a 8 mm wall (they flagged 21% of the collected pot grasps)."""
+
+    def __init__(self, boxes_E: Sequence[tuple[Sequence[float], Sequence[float]]],
+                 boxes_O: Sequence[tuple[object, Sequence[float]]], margin: float = 0.0) -> None:
+        """``boxes_E``: (centre, half extents) axis-aligned in E; ``boxes_O``: (pose 4x4 in
+        O, half extents)."""
+        super().__init__()
+        f64 = torch.float64
+        self.ca = torch.tensor([list(c) for c, _ in boxes_E], dtype=f64)            # (A, 3)
+        self.ha = torch.tensor([list(h) for _, h in boxes_E], dtype=f64)            # (A, 3)
+        X = torch.stack([torch.as_tensor(x, dtype=f64) for x, _ in boxes_O])       # (B, 4, 4)
+        self.cb, self.Rb = X[:, :3, 3], X[:, :3, :3]
+        self.hb = torch.tensor([list(h) for _, h in boxes_O], dtype=f64)            # (B, 3)
+        self.margin = float(margin)
+
+    #: the object's parts may differ between terms of one batch (see :meth:`stacked`)
+    row_params = ("cb", "Rb", "hb")
+
+    def stacked(self, members: Sequence[_PoseEnergy], rows: int) -> _PoseEnergy:
+        """Every member's part boxes, one set per row, padded to the largest set with empty
+        boxes 100 m away (no overlap, no gradient)."""
+        out = copy.copy(self)
+        assert all(isinstance(m, GraspClear) for m in members)
+        B = max(int(m.cb.shape[0]) for m in members)                 # type: ignore[attr-defined]
+        cb = torch.zeros(len(members), B, 3, dtype=torch.float64)
+        cb[..., 0] = 100.0
+        Rb = torch.eye(3, dtype=torch.float64).repeat(len(members), B, 1, 1)
+        hb = torch.zeros(len(members), B, 3, dtype=torch.float64)
+        for i, m in enumerate(members):
+            k = int(m.cb.shape[0])                                    # type: ignore[attr-defined]
+            cb[i, :k], Rb[i, :k], hb[i, :k] = m.cb, m.Rb, m.hb        # type: ignore[attr-defined]
+        out.cb = cb.repeat_interleave(rows, dim=0)                    # (M·rows, B, 3)
+        out.Rb = Rb.repeat_interleave(rows, dim=0)                    # (M·rows, B, 3, 3)
+        out.hb = hb.repeat_interleave(rows, dim=0)                    # (M·rows, B, 3)
+        return out
+
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        ((p, R),) = poses                                   # E in O: (N, 3), (N, 3, 3)
+        dt, N = p.dtype, p.shape[0]
+        cb, Rb, hb = self.cb.to(dt), self.Rb.to(dt), self.hb.to(dt)
+        if cb.ndim == 2:                                    # one set of parts for every row
+            cb, Rb, hb = cb[None], Rb[None], hb[None]       # (1, B, ...)
+        B = cb.shape[1]
+        ha = self.ha.to(dt) + self.margin                   # (A, 3), axis-aligned in E
+        ca = p[:, None] + torch.einsum("nij,aj->nai", R, self.ca.to(dt))     # (N, A, 3) in O
+        axA = R.transpose(-1, -2)                           # (N, 3, 3): rows are E's axes
+        axB = Rb.transpose(-1, -2)                          # (·, B, 3, 3): rows, the parts'
+        # candidate axes of each (gripper box, part) pair: E's 3 (shared by all gripper
+        # boxes), the part's 3 and their 9 cross products -> (N, B, 15, 3)
+        cross = torch.cross(axA[:, None, :, None, :].expand(N, B, 3, 3, 3),
+                            axB[:, :, None, :, :].expand(N, B, 3, 3, 3), dim=-1)
+        cross = cross.reshape(N, B, 9, 3)
+        norm = cross.norm(dim=-1)
+        cross = cross / norm.clamp_min(1e-6)[..., None]
+        axes = torch.cat([axA[:, None].expand(N, B, 3, 3), axB.expand(N, B, 3, 3), cross], 2)
+        valid = torch.cat([torch.ones(N, B, 6, dtype=torch.bool), norm > 1e-6], dim=2)
+        rA = torch.einsum("nbkj,aj->nabk", (axes @ R[:, None]).abs(), ha)    # (N, A, B, 15)
+        rB = ((axes @ Rb).abs() * hb[:, :, None, :]).sum(-1)                 # (N, B, 15)
+        gap = (axes * cb[:, :, None, :]).sum(-1)[:, None] - torch.einsum("nbki,nai->nabk",
+                                                                          axes, ca)
+        overlap = rA + rB[:, None] - gap.abs()
+        overlap = torch.where(valid[:, None], overlap, torch.full_like(overlap, 1e3))
+        depth = overlap.min(dim=-1).values.clamp_min(0.0)                      # (N, A, B)
+        return ((depth / POS_SCALE) ** 2).sum((-1, -2))
+
+
+def part_boxes_O(kind: object) -> list[tuple[object, tuple[float, float, float]]]:
+    """An object kind's parts as oriented boxes in its frame (pose, half extents); a cylinder
+    as its bounding box, a sphere as its cube."""
+    out = []
+    for part in kind.parts:  # type: ignore[attr-defined]
+        if part.shape == "box":
+            h = tuple(float(v) / 2 for v in part.size)
+        elif part.shape == "cylinder":
+            r = float(part.size[0])
+            h = (r, r, float(part.size[1]) / 2)
+        else:
+            r = float(part.size[0])
+            h = (r, r, r)
+        out.append((kind.part_pose_O(part), h))  # type: ignore[attr-defined]
+    return out

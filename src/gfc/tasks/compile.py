@@ -23,6 +23,7 @@ from gfc import geometry as gm
 from gfc.compose.analytic import QuadraticEnergy
 from gfc.compose.spatial import (
     FootprintsApart,
+    GraspClear,
     GripperClear,
     InRegion,
     MinDistance,
@@ -32,6 +33,7 @@ from gfc.compose.spatial import (
     SameRelativePose,
     WithinReach,
     YawUpright,
+    part_boxes_O,
 )
 from gfc.errors import GFCError, SpecError
 from gfc.graph.core import FactorGraph, FrameMap, Node, SpatialFactor, TemporalFactor
@@ -58,9 +60,6 @@ POSE_DIM = 9
 ACTION_FRAME = {"pick": "own", "regrasp": "own", "place": "own", "move": "world",
                 "push": "own", "pull": "own"}
 HANDOVER_APART = 0.15     # m between the two grippers at a hand-over (hands: 0.2 m wide)
-#: m between two grasps on one object: the hands are 0.2 m wide, so on a pot's rim (radius
-#: 9 cm) they must be nearly opposite (two grasps 15 cm apart collided in 8 of 10 trials)
-TWO_HANDED_APART = 0.24
 #: weights of the spatial factors a skill brings. Rigid-body facts (a carried object stays in its
 #: grasp, two grippers on one object keep their transform, two arms' copies of one object agree)
 #: must beat the skill models' own pulls at σ_min (stiffness ~1/σ_min² = 1e4), so they are
@@ -77,11 +76,15 @@ APART_WEIGHT = CONSTRAINT_WEIGHT / 2
 RIGID_ROT_WEIGHT = 4.0
 PLACE_CLEARANCE = 0.02    # m between footprints of a placed object and the others
 GRIPPER_MARGIN = 0.01     # m between a gripper and an object the other arm holds
-#: the shoulder (joint 2's axis) in the arm's base, and the farthest a grasp frame gets from it:
-#: successful transitions of every collected skill reach 0.82-0.94 m; sampled hand-over targets
-#: at 0.87-1.18 m had no IK (Hammer Place, 6 scenes x 10 candidates)
+#: the shoulder (joint 2's axis) in the arm's base; the wrist, 0.21 m behind the grasp frame
+#: along its approach axis; and the farthest the wrist gets from the shoulder. In the collected
+#: data (3955 successful gripper poses of every Pick, Place and Move model) the grasp frame
+#: reaches 0.78-0.94 m from the shoulder, depending on where the hand points, while the
+#: wrist never passes 0.806 m (99th percentile 0.796): the arm's reach is the wrist's, and
+#: the grasp frame's depends on the approach (0.21 m makes the wrist's limit sharpest)
 SHOULDER_B = (0.0, 0.0, 0.333)
-REACH = 0.85
+WRIST_E = (0.0, 0.0, -0.21)
+REACH = 0.80
 POUR_HEIGHT = 0.13        # m from the target mug's opening up to the source's, at Pour
 POUR_BESIDE = (0.03, 0.065)  # m from the target's axis to the source's opening, at Pour
 
@@ -324,11 +327,17 @@ class _Builder:
                 calls[0].args["obj"] == calls[1].args["obj"]:
             # two grippers grasping one object: apart, as at a hand-over. On the grasps X_OG
             # themselves (both in the object's frame), which is what is executed; on the
-            # effect grippers it pushed those apart and left the grasps where they were
+            # effect grippers it pushed those apart and left the grasps where they were. By
+            # the hands' boxes, not a distance: 24 cm between grasp frames (hands 20 cm wide)
+            # was out of reach for two rim grasps of the pot (19 cm across) and pushed them
+            # off the rim, 11 mm (median) from the nearest collected grasp against 8 mm now
+            from gfc.skills.regrasp import GRIPPER_BOXES_E, gripper_spheres_E
+
             grasps = [str(b.action) for b in step_bindings]
             self.graph.spatial.append(SpatialFactor(
                 f"two-handed grasp apart @{calls[0].step}", (grasps[0], grasps[1]),
-                MinDistance(TWO_HANDED_APART, planar=False), APART_WEIGHT))
+                GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), GRIPPER_MARGIN),
+                APART_WEIGHT))
         self.bindings.append(step_bindings)
         self.versions.append(dict(self.cur))
 
@@ -357,14 +366,14 @@ class _Builder:
                 CONSTRAINT_WEIGHT))
 
     def within_reach(self, step: int, produced: dict[str, str]) -> None:
-        """Every gripper pose a step produces lies within the arm's reach (REACH from its
-        shoulder)."""
+        """Every gripper pose a step produces lies within the arm's reach (its wrist within
+        REACH of its shoulder)."""
         for key, node in produced.items():
             if key.startswith("ee("):
                 X_WB = self.scene.arm_bases[key[3:-1]]
                 centre = X_WB[:3, :3] @ np.asarray(SHOULDER_B) + X_WB[:3, 3]
                 self.graph.spatial.append(SpatialFactor(
-                    f"{key} within reach @{step}", (node,), WithinReach(centre, REACH),
+                    f"{key} within reach @{step}", (node,), WithinReach(centre, REACH, WRIST_E),
                     CONSTRAINT_WEIGHT))
 
     def update_holding(self, calls: list[SkillCall], bindings: list[StepBinding]) -> None:
@@ -403,6 +412,13 @@ class _Builder:
                 f"grasped {c.args['obj']} ({c.arm}) @{c.step}",
                 (obj_node, b.nodes["effect_ee"], b.action), RelativeIs(RIGID_ROT_WEIGHT),
                 RIGID_WEIGHT, reads=(b.action,)))
+        if c.skill in ("pick", "regrasp") and b.action:
+            # the open hand and fingers clear of the grasped object's own parts (the part
+            # between the fingers is free): composed Pot grasps put a finger in the pot's wall
+            # in 41% of candidates against 4% of the collected grasps (oriented boxes)
+            self.graph.spatial.append(SpatialFactor(
+                f"grasp clear of {c.args['obj']} ({c.arm}) @{c.step}", (b.action,),
+                grasp_clear(self.kinds[c.args["obj"]]), CW))
         if c.skill == "move" and b.action and "effect_ee" in b.nodes:
             # the gripper ends at the move's target X_WE (both world-frame nodes): what is
             # executed is the action, so a factor on the gripper acts on the action too
@@ -566,6 +582,13 @@ def pour_aligned(kind_dst: str, kind_src: str) -> PointOffset:
                        (0.0, 0.0, POUR_HEIGHT), dir_b=KINDS[kind_src].dirs["axis"],
                        target_dir=(0.0, 0.0, 1.0), slack=(0.0, 0.0, 0.03), ring=POUR_BESIDE,
                        dir_a=KINDS[kind_dst].dirs["axis"])
+
+
+def grasp_clear(kind: str) -> GraspClear:
+    """The open gripper's boxes (gfc.skills.regrasp.GRIPPER_BOXES_E) against a kind's parts."""
+    from gfc.skills.regrasp import GRIPPER_BOXES_E
+
+    return GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS[kind]), 0.0)
 
 
 def footprints_apart(kind_a: str, kind_b: str, margin: float) -> FootprintsApart:
