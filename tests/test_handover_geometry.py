@@ -210,3 +210,29 @@ def test_grasp_clear_is_the_boxes_penetration_depth() -> None:
     on_wall = gm.make(top - np.array([0.0, 0.0, 0.02]), down)
     assert _e(energy, on_wall) == 0.0
     assert _e(energy, gm.make(top - np.array([0.015 + 0.02, 0.0, 0.02]), down)) > 0.0
+
+
+def test_grasp_clear_with_hold_needs_the_object_between_the_fingers() -> None:
+    """Kept clear alone, a grasp lifted off the wall costs nothing; with the finger gap's hold
+    it costs the shortfall of the wall's reach into the gap, and nothing on the wall."""
+    from gfc.compose.spatial import GraspClear, part_boxes_O
+    from gfc.sim.objects import KINDS
+    from gfc.skills.regrasp import GRIPPER_BOXES_E
+    from gfc.tasks.compile import FINGER_GAP_E, GRASP_HOLD_DEPTH, grasp_clear
+
+    parts = part_boxes_O(KINDS["pot"])
+    clear_only = GraspClear(GRIPPER_BOXES_E, parts, 0.0)
+    holding = grasp_clear("pot")
+    assert holding.hold and holding.hold_depth == GRASP_HOLD_DEPTH
+    X_wall, h_wall = (np.asarray(v) for v in max(parts, key=lambda p: p[0][0, 3]))
+    top = X_wall[:3, 3] + X_wall[:3, :3] @ np.array([0.0, 0.0, h_wall[2]])
+    down = gm.rot_x(np.pi) @ gm.rot_z(np.pi / 2)
+    on_wall = gm.make(top - np.array([0.0, 0.0, 0.02]), down)
+    shallow = gm.make(top + np.array([0.0, 0.0, 0.006]), down)   # the wall 5 mm into the gap
+    lifted = gm.make(top + np.array([0.0, 0.0, 0.08]), down)     # nothing between the fingers
+    assert _e(holding, on_wall) == 0.0 == _e(clear_only, on_wall)
+    assert _e(clear_only, lifted) == 0.0 < _e(holding, shallow) < _e(holding, lifted)
+    # the hold box is the open fingers' gap: inside the finger boxes' inner faces
+    (c, h) = FINGER_GAP_E
+    finger = GRIPPER_BOXES_E[1]
+    assert abs(c[1] + h[1] - (finger[0][1] - finger[1][1])) < 1e-9

@@ -375,7 +375,8 @@ class GripperClear(_PoseEnergy):
 
 class GraspClear(_PoseEnergy):
     """A grasp X_OG (the node: the gripper's grasp frame in the object's frame) whose open
-    hand and fingers keep ``margin`` from the object's own parts: the squared penetration
+    hand and fingers keep ``margin`` from the object's own parts, and (``hold_E``) close on
+    one of them: the squared penetration
     depth of the separating-axis test (the least overlap over the 15 candidate axes) summed
     over every (gripper box, part box) pair, zero once some axis separates each pair. The part
     between the fingers is free, so a grasp that closes on a pot's wall costs nothing while
@@ -383,13 +384,21 @@ class GraspClear(_PoseEnergy):
     for a 8 mm wall (they flagged 21% of the collected pot grasps)."""
 
     def __init__(self, boxes_E: Sequence[tuple[Sequence[float], Sequence[float]]],
-                 boxes_O: Sequence[tuple[object, Sequence[float]]], margin: float = 0.0) -> None:
+                 boxes_O: Sequence[tuple[object, Sequence[float]]], margin: float = 0.0,
+                 hold_E: tuple[Sequence[float], Sequence[float]] | None = None,
+                 hold_depth: float = 0.0) -> None:
         """``boxes_E``: (centre, half extents) axis-aligned in E; ``boxes_O``: (pose 4x4 in
-        O, half extents)."""
+        O, half extents). ``hold_E``: a box in E (the space between the fingers) that some
+        part must reach into by at least ``hold_depth`` — the squared shortfall is added — so
+        that a grasp kept clear of the object still closes on it."""
         super().__init__()
         f64 = torch.float64
-        self.ca = torch.tensor([list(c) for c, _ in boxes_E], dtype=f64)            # (A, 3)
-        self.ha = torch.tensor([list(h) for _, h in boxes_E], dtype=f64)            # (A, 3)
+        boxes = list(boxes_E) + ([hold_E] if hold_E is not None else [])
+        self.n_clear = len(boxes_E)
+        self.hold = hold_E is not None
+        self.hold_depth = float(hold_depth)
+        self.ca = torch.tensor([list(c) for c, _ in boxes], dtype=f64)              # (A, 3)
+        self.ha = torch.tensor([list(h) for _, h in boxes], dtype=f64)              # (A, 3)
         X = torch.stack([torch.as_tensor(x, dtype=f64) for x, _ in boxes_O])       # (B, 4, 4)
         self.cb, self.Rb = X[:, :3, 3], X[:, :3, :3]
         self.hb = torch.tensor([list(h) for _, h in boxes_O], dtype=f64)            # (B, 3)
@@ -423,7 +432,8 @@ class GraspClear(_PoseEnergy):
         if cb.ndim == 2:                                    # one set of parts for every row
             cb, Rb, hb = cb[None], Rb[None], hb[None]       # (1, B, ...)
         B = cb.shape[1]
-        ha = self.ha.to(dt) + self.margin                   # (A, 3), axis-aligned in E
+        ha = self.ha.to(dt) + self.margin * (torch.arange(len(self.ha)) < self.n_clear
+                                             ).to(dt)[:, None]   # (A, 3), axis-aligned in E
         ca = p[:, None] + torch.einsum("nij,aj->nai", R, self.ca.to(dt))     # (N, A, 3) in O
         axA = R.transpose(-1, -2)                           # (N, 3, 3): rows are E's axes
         axB = Rb.transpose(-1, -2)                          # (·, B, 3, 3): rows, the parts'
@@ -443,7 +453,11 @@ class GraspClear(_PoseEnergy):
         overlap = rA + rB[:, None] - gap.abs()
         overlap = torch.where(valid[:, None], overlap, torch.full_like(overlap, 1e3))
         depth = overlap.min(dim=-1).values.clamp_min(0.0)                      # (N, A, B)
-        return ((depth / POS_SCALE) ** 2).sum((-1, -2))
+        e = ((depth[:, : self.n_clear] / POS_SCALE) ** 2).sum((-1, -2))
+        if self.hold:
+            short = (self.hold_depth - depth[:, self.n_clear].max(dim=-1).values).clamp_min(0.0)
+            e = e + (short / POS_SCALE) ** 2
+        return e
 
 
 def part_boxes_O(kind: object) -> list[tuple[object, tuple[float, float, float]]]:

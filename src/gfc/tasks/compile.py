@@ -413,9 +413,10 @@ class _Builder:
                 (obj_node, b.nodes["effect_ee"], b.action), RelativeIs(RIGID_ROT_WEIGHT),
                 RIGID_WEIGHT, reads=(b.action,)))
         if c.skill in ("pick", "regrasp") and b.action:
-            # the open hand and fingers clear of the grasped object's own parts (the part
-            # between the fingers is free): composed Pot grasps put a finger in the pot's wall
-            # in 41% of candidates against 4% of the collected grasps (oriented boxes)
+            # the open hand and fingers clear of the grasped object's own parts, the gap
+            # between the fingers on one of them: composed Pot grasps put a finger in the
+            # pot's wall in 41% of candidates against 4% of the collected grasps (oriented
+            # boxes); kept clear alone, 16 of 100 projected pot grasps closed on nothing
             self.graph.spatial.append(SpatialFactor(
                 f"grasp clear of {c.args['obj']} ({c.arm}) @{c.step}", (b.action,),
                 grasp_clear(self.kinds[c.args["obj"]]), CW))
@@ -584,11 +585,20 @@ def pour_aligned(kind_dst: str, kind_src: str) -> PointOffset:
                        dir_a=KINDS[kind_dst].dirs["axis"])
 
 
+#: the space between the open fingers in E (inside GRIPPER_BOXES_E's finger boxes), and how
+#: far some part of the grasped object reaches into it at least: every collected grasp of
+#: every Pick model has it 10 mm or more (median 19-26 mm)
+FINGER_GAP_E = ((0.0, 0.0, -0.0195), (0.0145, 0.036, 0.0305))
+GRASP_HOLD_DEPTH = 0.010
+
+
 def grasp_clear(kind: str) -> GraspClear:
-    """The open gripper's boxes (gfc.skills.regrasp.GRIPPER_BOXES_E) against a kind's parts."""
+    """The open gripper's boxes (gfc.skills.regrasp.GRIPPER_BOXES_E) clear of a kind's parts,
+    its finger gap closing on one of them."""
     from gfc.skills.regrasp import GRIPPER_BOXES_E
 
-    return GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS[kind]), 0.0)
+    return GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS[kind]), 0.0, hold_E=FINGER_GAP_E,
+                      hold_depth=GRASP_HOLD_DEPTH)
 
 
 def footprints_apart(kind_a: str, kind_b: str, margin: float) -> FootprintsApart:
