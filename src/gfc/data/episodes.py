@@ -46,6 +46,19 @@ HANDOVER_TRIES = 8
 REGRASP_DRAWS = 128
 REGRASP_FACING = 0.0
 REGRASP_MAX_UP = 0.7
+#: kinds handed over face to face: a cube held across two faces leaves one pair of faces
+#: free, reached only from the side opposite the giver's palm (the other two sides carry the
+#: giver's fingers). So the giver offers it with its approach axis pointing at the receiver
+#: (HANDOVER_FACING_* below), and most receiving grasps are drawn opposite the giver's
+#: (OPPOSING_SHARE). With the giver's orientation drawn as for any Move (mostly pointing
+#: down), the free side was mostly underneath, out of the receiver's reach: 10% of the
+#: hand-overs succeeded.
+FACING_HANDOVER_KINDS = ("cube",)
+#: the giver's approach axis: the horizontal direction from its base to the receiver's,
+#: turned about the vertical by up to this much (rad) and tilted down by up to the second
+HANDOVER_FACING_YAW = 0.5
+HANDOVER_FACING_TILT = 0.6
+OPPOSING_SHARE = 0.85
 BOX_KINDS = ("box", "hammer_box")
 
 
@@ -127,6 +140,21 @@ def release_hands(world: World, rng: np.random.Generator, p_home: float = 0.25) 
     world._apply_motors()  # the motor targets must follow the teleported joints
 
 
+def home_if_colliding(world: World) -> None:
+    """Send home every arm whose configuration collides after a re-layout. A Pull ends with
+    the gripper over the spot where the hook is laid next: from there every motion planner
+    query failed ("start configuration in collision") until a layout happened to reset it."""
+    ps = world.sync_planning()
+    for arm, body in world.arms.items():
+        if ps.free({arm: world.arm_q(arm)}, world.query((arm,))):
+            continue
+        for j, v in zip(ARM_JOINTS, HOME_Q, strict=True):
+            pb.resetJointState(body, j, float(v), physicsClientId=world.client)
+        world.targets[arm] = world.arm_q(arm)
+        world.target_vel[arm] = np.zeros(7)
+    world._apply_motors()
+
+
 def _radius(kind: str) -> float:
     lo, hi = KINDS[kind].aabb_O()
     return float(np.hypot(*(hi - lo)[:2]) / 2)
@@ -182,6 +210,7 @@ def layout(world: World, key: ModelKey, rng: np.random.Generator) -> str:
         poses[obj] = on_table(obj, *(xy if xy is not None else (0.6, 2.0)),
                               yaw=rng.uniform(-np.pi, np.pi))
         teleport(world, poses)
+        home_if_colliding(world)
         world.settle(30)
         return arm
     near = in_base(world, arm, (0.3, -0.5), (0.7, 0.5), rng)
@@ -350,16 +379,75 @@ def propose_grasp(kind: str, rng: np.random.Generator, *, sides: bool = False) -
     return X_OP @ gm.make(np.zeros(3), R_roll) @ gm.make(p, R_PE)
 
 
+#: where the hook's frame O (its centre of mass, 4.4 cm along the handle from its middle) goes
+#: relative to the object, in the radial frame through the object (u outward from the base, n
+#: to its left), m: O at c - back u - side n. The hook's bar lies 10.5 cm along u from O and
+#: spans n from -2.5 to +9.5 cm; the handle lies along n = -1.4 cm; a cube reaches up to 3.2
+#: cm from its centre (turned 45 degrees). Push: the bar's centre 5-7 cm behind the cube's,
+#: Pull: 5-7.5 cm beyond it, so that it clears a cube at any yaw by at least 6 mm and still
+#: moves it by more than r / 3; the handle passes beside the cube, the cube's centre within
+#: the bar's span. (The earlier windows put a third of the Pull proposals into the cube.)
+HOOK_BACK = {1.0: (0.155, 0.175), -1.0: (0.03, 0.055)}
+HOOK_SIDE = (0.035, 0.06)
+HOOK_R = (0.08, 0.22)
+HOOK_YAW_NOISE = 0.06
+#: a Pull ends with the hook's frame at least this far from the base (m): the handle reaches
+#: 20 cm behind it, and longer pulls drove it into the arm's own base
+PULL_END_FROM_BASE = 0.3
+
+
 def propose_hook(cube_B: Array, direction: float, rng: np.random.Generator) -> Array:
-    """(x, y, r, θ) near the object: the hook's bar just beyond (Pull) / before (Push) it."""
-    if rng.random() < 0.15:
-        return Push.propose(rng)
+    """(x, y, r, θ) near the object: the hook's bar just before (Push) / beyond (Pull) it.
+
+    Every proposal is aimed at the object (see HOOK_BACK): the skill's data is where a push or
+    pull works, and a model conditioned on the object's pose has to learn only that relation.
+    """
     c = cube_B[:2]
     th = float(np.arctan2(c[1], c[0]))
     u, n = np.array([np.cos(th), np.sin(th)]), np.array([-np.sin(th), np.cos(th)])
-    back = rng.uniform(0.135, 0.175) if direction > 0 else rng.uniform(0.04, 0.075)
-    p = c - u * back - n * rng.uniform(0.03, 0.06)
-    return np.array([p[0], p[1], rng.uniform(0.06, 0.22), th + rng.normal(0.0, 0.08)])
+    back = rng.uniform(*HOOK_BACK[1.0 if direction > 0 else -1.0])
+    p = c - u * back - n * rng.uniform(*HOOK_SIDE)
+    r_lo, r_hi = HOOK_R
+    if direction < 0:
+        r_hi = max(min(r_hi, float(np.linalg.norm(p)) - PULL_END_FROM_BASE), 0.02)
+        r_lo = min(r_lo, r_hi)
+    return np.array([p[0], p[1], rng.uniform(r_lo, r_hi), th + rng.normal(0.0, HOOK_YAW_NOISE)])
+
+
+def facing_rotation(world: World, giver: str, rng: np.random.Generator) -> Array:
+    """R_WE of a giver offering an object to the other arm: its approach axis (E's z) the
+    horizontal direction from its base towards the receiver's, turned about the vertical by
+    up to HANDOVER_FACING_YAW and tilted down by up to HANDOVER_FACING_TILT, rolled about
+    that axis at random."""
+    v = world.X_WB[world.other(giver)][:3, 3] - world.X_WB[giver][:3, 3]
+    v[2] = 0.0
+    yaw = float(np.arctan2(v[1], v[0])) + rng.uniform(-HANDOVER_FACING_YAW, HANDOVER_FACING_YAW)
+    tilt = rng.uniform(0.0, HANDOVER_FACING_TILT)
+    z = np.array([np.cos(yaw) * np.cos(tilt), np.sin(yaw) * np.cos(tilt), -np.sin(tilt)])
+    a = np.array([0.0, 0.0, 1.0]) - z[2] * z       # a unit vector normal to z, then rolled
+    x = a / np.linalg.norm(a)
+    x = Rotation.from_rotvec(rng.uniform(-np.pi, np.pi) * z).as_matrix() @ x
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def propose_opposing_grasp(kind: str, X_OE_giver: Array, rng: np.random.Generator) -> Array:
+    """X_OG of a box-shaped object held by another gripper (``X_OE_giver``, in O): facing the
+    giver (approach axis opposite its approach), the fingers closing across the giver's
+    (along its x, over the faces its fingers leave free), the grasp frame 6 mm to 2 cm inside
+    the face it approaches and level with the giver's across its fingers, the approach tilted
+    a little towards the receiver's fingers. Drawn in the giver's frame, not snapped to the
+    object's faces, and with no turn that swings a finger towards the giver's: the open
+    fingers' boxes of the two grippers keep 2 cm apart (grippers_clear) with 1.5 mm to spare."""
+    size = np.asarray(KINDS[kind].parts[0].size, dtype=float)
+    X_g = np.asarray(X_OE_giver)
+    b = int(np.argmax(np.abs(X_g[:3, 2])))             # the object's axis nearest the approach
+    x_g, y_g, z_g = X_g[:3, 0], X_g[:3, 1], X_g[:3, 2]
+    z = -z_g
+    y = x_g * float(rng.choice([-1.0, 1.0]))
+    R = np.column_stack([np.cross(y, z), y, z]) @ gm.rot_x(rng.normal(0.0, 0.1))
+    p = -z * (size[b] / 2 - rng.uniform(0.006, 0.02)) + y_g * float(y_g @ X_g[:3, 3]) \
+        + x_g * rng.normal(0.0, 0.002)
+    return gm.make(p, R)
 
 
 def hook_grasp(rng: np.random.Generator) -> Array:
@@ -413,6 +501,11 @@ class _Chunk:
         h = self.world.held[arm]
         assert h is not None
         return gm.pose_to_vec9(gm.inverse(h.X_EO))
+
+    def free(self, arm: str) -> bool:
+        """Whether the arm (and what it holds) is clear of everything where it stands."""
+        w = self.world
+        return w.sync_planning().free({arm: w.arm_q(arm)}, w.query((arm,)))
 
     def holds(self, arm: str, obj: str) -> bool:
         h = self.world.held[arm]
@@ -487,7 +580,7 @@ class _Chunk:
         arm = "left"
         done = 0
         while done < attempts:
-            if not self.holds(arm, tool):
+            if not self.holds(arm, tool) or not self.free(arm):
                 arm = layout(w, key, self.rng)
                 if not self.setup_pick(arm, tool, lambda: hook_grasp(self.rng)):
                     done += 1
@@ -515,11 +608,14 @@ class _Chunk:
 
 
     def handover_pose(self, giver: str, obj: str) -> bool:
-        """The giver moves ``obj`` to a pose over the strip both arms reach."""
+        """The giver moves ``obj`` to a pose over the strip both arms reach (for
+        FACING_HANDOVER_KINDS facing the receiver, see facing_rotation)."""
         w = self.world
+        facing = w.kinds[obj] in FACING_HANDOVER_KINDS
         for _ in range(HANDOVER_TRIES):
-            X = Move.propose(self.rng)
-            X_WE = gm.make(self.rng.uniform(*HANDOVER_STRIP_W), X[:3, :3])
+            R = facing_rotation(w, giver, self.rng) if facing else \
+                Move.propose(self.rng)[:3, :3]
+            X_WE = gm.make(self.rng.uniform(*HANDOVER_STRIP_W), R)
             if Move.execute(w, giver, gm.inverse(w.X_WB[giver]) @ X_WE).ok:
                 return True
             if not self.holds(giver, obj):
@@ -538,8 +634,12 @@ class _Chunk:
         u[2] = 0.0
         u /= max(float(np.linalg.norm(u)), 1e-9)
         clear = None
+        kind = w.kinds[obj]
         for _ in range(REGRASP_DRAWS):
-            X_OG = propose_grasp(w.kinds[obj], self.rng, sides=True)
+            if kind in FACING_HANDOVER_KINDS and self.rng.random() < OPPOSING_SHARE:
+                X_OG = propose_opposing_grasp(kind, gm.inverse(X_WO) @ X_WE_giver, self.rng)
+            else:
+                X_OG = propose_grasp(kind, self.rng, sides=True)
             if grippers_clear(X_WO @ X_OG, X_WE_giver):
                 a_W = X_WO[:3, :3] @ X_OG[:3, 2]          # the approach axis in W
                 if float(a_W @ u) > REGRASP_FACING and a_W[2] < REGRASP_MAX_UP:
