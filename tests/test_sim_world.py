@@ -32,6 +32,31 @@ def test_scenes_are_seeded_plain_data():
 
 
 @pytest.mark.parametrize("task", TASKS)
+def test_objects_standing_on_the_table_do_not_overlap(task):
+    """No two objects that stand on the table start inside each other (static boxes stay
+    so): their footprints, boxes turned by their yaw, are apart over 40 seeds."""
+    from gfc.sim.objects import KINDS
+
+    def footprint(o: ObjectSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        lo, hi = KINDS[o.kind].aabb_O()
+        R = o.X_WO[:2, :2]
+        return o.X_WO[:2, 3] + R @ ((lo + hi)[:2] / 2), R, (hi - lo)[:2] / 2
+
+    def gap(a: ObjectSpec, b: ObjectSpec) -> float:
+        (ca, Ra, ha), (cb, Rb, hb) = footprint(a), footprint(b)
+        return max(abs((cb - ca) @ n) - np.sum(ha * np.abs(Ra.T @ n))
+                   - np.sum(hb * np.abs(Rb.T @ n)) for n in [*Ra.T, *Rb.T])
+
+    for seed in range(40):
+        spec = make_task_scene(task, seed)
+        standing = [o for o in spec.objects
+                    if abs(o.X_WO[2, 3] - KINDS[o.kind].bottom) < 1e-6]
+        for i, a in enumerate(standing):
+            for b in standing[i + 1:]:
+                assert gap(a, b) > 0.0, (seed, a.name, b.name, gap(a, b))
+
+
+@pytest.mark.parametrize("task", TASKS)
 def test_world_builds_and_objects_rest_where_specified(task):
     spec = make_task_scene(task, 1)
     with World(spec) as w:

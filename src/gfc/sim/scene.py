@@ -143,8 +143,10 @@ def make_task_scene(task: str, seed: int = 0) -> SceneSpec:
         X_b2 = on_table("box", 0.68 + _jit(rng, 0.02), 0.30 + _jit(rng, 0.02), _jit(rng, 0.1))
         add(ObjectSpec("box2", "box", X_b2))
         add(ObjectSpec("cube", "cube", in_box_pose("cube", X_b2, yaw=_jit(rng, 0.3))))
-        add(ObjectSpec("box3", "box", on_table("box", 0.22 + _jit(rng, 0.02),
-                                               0.78 + _jit(rng, 0.02), _jit(rng, 0.1))))
+        # box3 beside box1's corner, 1-8 cm clear of it (at (0.22, 0.78) with 2 cm and 0.1 rad
+        # of jitter, 95% of scenes had the two static boxes' corners inside each other)
+        add(ObjectSpec("box3", "box", on_table("box", 0.19 + _jit(rng, 0.01),
+                                               0.86 + _jit(rng, 0.01), _jit(rng, 0.05))))
         add(ObjectSpec("nail", "nail", on_table("nail", 0.40 + _jit(rng, 0.03),
                                                 0.22 + _jit(rng, 0.03))))
         add(ObjectSpec("brick", "brick", on_table("brick", 0.55 + _jit(rng, 0.03),
