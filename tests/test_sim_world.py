@@ -34,7 +34,8 @@ def test_scenes_are_seeded_plain_data():
 @pytest.mark.parametrize("task", TASKS)
 def test_objects_standing_on_the_table_do_not_overlap(task):
     """No two objects that stand on the table start inside each other (static boxes stay
-    so): their footprints, boxes turned by their yaw, are apart over 40 seeds."""
+    so): their footprints, boxes turned by their yaw, are apart over 40 seeds; an object in a
+    box lies within its walls."""
     from gfc.sim.objects import KINDS
 
     def footprint(o: ObjectSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -47,6 +48,15 @@ def test_objects_standing_on_the_table_do_not_overlap(task):
         return max(abs((cb - ca) @ n) - np.sum(ha * np.abs(Ra.T @ n))
                    - np.sum(hb * np.abs(Rb.T @ n)) for n in [*Ra.T, *Rb.T])
 
+    from gfc.sim.objects import WALL
+
+    def inside(o: ObjectSpec, box: ObjectSpec) -> bool:
+        """o's footprint corners within the box's inner walls."""
+        c, R, h = footprint(o)
+        cb, Rb, hb = footprint(box)
+        corners = [c + R @ (h * np.array(s)) for s in ((1, 1), (1, -1), (-1, 1), (-1, -1))]
+        return all((np.abs(Rb.T @ (k - cb)) <= hb - WALL + 1e-9).all() for k in corners)
+
     for seed in range(40):
         spec = make_task_scene(task, seed)
         standing = [o for o in spec.objects
@@ -54,6 +64,14 @@ def test_objects_standing_on_the_table_do_not_overlap(task):
         for i, a in enumerate(standing):
             for b in standing[i + 1:]:
                 assert gap(a, b) > 0.0, (seed, a.name, b.name, gap(a, b))
+        # and what lies in a box lies within its walls (a hammer's handle once went through)
+        boxes = [o for o in standing if o.kind in ("box", "hammer_box")]
+        for o in spec.objects:
+            holder = [b for b in boxes if b is not o and
+                      np.abs(footprint(b)[1].T @ (footprint(o)[0] - footprint(b)[0])).max()
+                      < footprint(b)[2].min() and o.kind != "lid"]
+            for b in holder:
+                assert inside(o, b), (seed, o.name, b.name)
 
 
 @pytest.mark.parametrize("task", TASKS)

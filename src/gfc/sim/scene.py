@@ -109,9 +109,14 @@ def on_table(kind: str, x: float, y: float, yaw: float = 0.0, z0: float = 0.0) -
 
 def in_box_pose(kind: str, X_Wbox: Array, dx: float = 0.0, dy: float = 0.0,
                 yaw: float = 0.0, box_kind: str = "box") -> Array:
-    """X_WO of an object resting on a box's floor, offset (dx, dy) in the box frame."""
+    """X_WO of an object resting on a box's floor, the centre of its footprint offset
+    (dx, dy) in the box frame. The footprint's centre, not the object's frame (its centre of
+    mass): a hammer's is 8 cm from its footprint's, which put the handle through the wall."""
     z_floor = WALL - float(KINDS[box_kind].com[2])  # the box frame is its COM
-    return X_Wbox @ gm.make((dx, dy, z_floor + KINDS[kind].bottom), gm.rot_z(yaw))
+    lo, hi = KINDS[kind].aabb_O()
+    R = gm.rot_z(yaw)
+    c = R @ np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 0.0])
+    return X_Wbox @ gm.make((dx - c[0], dy - c[1], z_floor + KINDS[kind].bottom), R)
 
 
 def _jit(rng: np.random.Generator, s: float) -> float:
