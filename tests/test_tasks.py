@@ -259,7 +259,23 @@ def test_two_handed_grasps_apart_by_the_grippers_geometry() -> None:
     # where 24 cm between the grasp frames was required before
     assert e(handles[0], handles[0] @ gm.make((0.0, 0.12, 0.0))) > 0.0
     assert e(handles[0], handles[0] @ gm.make((0.20, 0.0, 0.0))) == 0.0
+    # each arm on its own side: the left grasp left of the right one in the world (the arm
+    # bases are on the table's +y and -y sides), whatever the pot's yaw
+    (unc,) = [f for f in cp.graph.spatial if f.name.startswith("two-handed grasps uncrossed")]
+    by_arm = {b.call.arm: str(b.action) for b in cp.bindings[0]}
+    assert unc.nodes == (cp.bindings[0][0].nodes["pre_obj"], by_arm["left"], by_arm["right"])
 
+    def u(yaw: float, X_L: np.ndarray, X_R: np.ndarray) -> float:
+        X_WO = gm.make((0.5, 0.0, 0.1), gm.rot_z(yaw))
+        x = np.concatenate([gm.pose_to_vec9(X) for X in (X_WO, X_L, X_R)])
+        return float(unc.energy.energy(torch.tensor(x)[None])[0])
+
+    left, right = gm.make((0.0, 0.15, 0.0)), gm.make((0.0, -0.15, 0.0))   # in the pot frame
+    assert u(0.0, left, right) == 0.0 < u(0.0, right, left)
+    assert u(np.pi, right, left) == 0.0 < u(np.pi, left, right)   # the pot turned half round
+
+
+@pytest.mark.slow
 def test_hand_set_parameters_execute_pot_reorient() -> None:
     """Through the planner's execution path, a two-arm carry reads its move targets with the
     grasps the plan assumed (the pick actions), and reaches the goal yaw."""

@@ -475,3 +475,23 @@ def part_boxes_O(kind: object) -> list[tuple[object, tuple[float, float, float]]
             h = (r, r, r)
         out.append((kind.part_pose_O(part), h))  # type: ignore[attr-defined]
     return out
+
+
+class Uncrossed(_PoseEnergy):
+    """Two grasps on one object (nodes: the object X_WO, grasp A, grasp B, both X_OG) in the
+    order of the arms holding them: A's grasp frame at least ``margin`` further than B's
+    along the world direction ``axis`` (from B's arm to A's): the squared shortfall. Two
+    arms that reach across each other to grasp a pot collide at the elbows."""
+
+    n_nodes = 3
+    row_params = ("axis", "margin")
+
+    def __init__(self, axis: Sequence[float], margin: float) -> None:
+        super().__init__()
+        self.axis = tuple(float(v) for v in axis)
+        self.margin = float(margin)
+
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        (_, R), (pa, _), (pb, _) = poses
+        along = (_t(self.axis, pa) * _rotate(R, pa - pb)).sum(-1)     # world frame
+        return ((_t(self.margin, pa) - along).clamp_min(0.0) / POS_SCALE) ** 2

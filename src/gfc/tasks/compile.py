@@ -31,6 +31,7 @@ from gfc.compose.spatial import (
     RelativeIs,
     RestsFlat,
     SameRelativePose,
+    Uncrossed,
     WithinReach,
     YawUpright,
     part_boxes_O,
@@ -68,6 +69,8 @@ RIGID_WEIGHT = 1e5
 CONSTRAINT_WEIGHT = 2000.0
 CW = CONSTRAINT_WEIGHT
 ANY_FACE_KINDS = ("cube",)   # kinds that rest on any face (the others only as designed)
+#: m: a two-handed pick's left grasp at least this much further left than its right grasp
+UNCROSSED_MARGIN = 0.12
 #: the grippers-apart factors at a hand-over and a two-handed pick: preferences while sampling,
 #: not constraints of the projection (see skill_constraints)
 APART_WEIGHT = CONSTRAINT_WEIGHT / 2
@@ -338,6 +341,18 @@ class _Builder:
                 f"two-handed grasp apart @{calls[0].step}", (grasps[0], grasps[1]),
                 GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), GRIPPER_MARGIN),
                 APART_WEIGHT))
+            # and each arm on its own side of the object: over 60 executed Pot candidates,
+            # every one whose left grasp was 9 cm or more right of the right grasp failed with
+            # the arms' links in collision, and every success had it 8.5 cm or more left
+            arm_of = {b.call.arm: str(b.action) for b in step_bindings}
+            X_L, X_R = self.scene.arm_bases["left"], self.scene.arm_bases["right"]
+            axis = X_L[:3, 3] - X_R[:3, 3]
+            obj_node = step_bindings[0].nodes.get("pre_obj")
+            if obj_node is not None and set(arm_of) == {"left", "right"}:
+                self.graph.spatial.append(SpatialFactor(
+                    f"two-handed grasps uncrossed @{calls[0].step}",
+                    (obj_node, arm_of["left"], arm_of["right"]),
+                    Uncrossed(axis / np.linalg.norm(axis), UNCROSSED_MARGIN), APART_WEIGHT))
         self.bindings.append(step_bindings)
         self.versions.append(dict(self.cur))
 
