@@ -190,3 +190,32 @@ def test_mug_handle_grasps_come_from_outside_with_the_handle_between_the_fingers
         G = propose_grasp("mug_green", rng)
         on_handle += np.linalg.norm(G[:2, 3] - X_OH[:2, 3]) < 0.02 and abs(G[2, 2]) < 0.75
     assert 0.2 < on_handle / 300 < 0.5
+
+
+def test_nail_shaft_grasps_from_every_side_below_the_head():
+    """A nail's shaft is a bar on the nail's own axis: proposals approach it from any side
+    (not from a degenerate direction), across the shaft, most of them 3 cm or more below the
+    top, so that a hammer can strike the nail while it is held; over half of the Pick
+    proposals are such side grasps."""
+    from gfc.data.episodes import is_bar, propose_bar_grasp, propose_grasp
+    from gfc.sim.objects import KINDS
+
+    k = KINDS["nail"]
+    shaft = next(p for p in k.parts if p.name == "shaft")
+    assert is_bar(shaft)
+    top = k.point_O("top")[2]
+    rng = np.random.default_rng(0)
+    sides = []
+    for _ in range(50):
+        G = propose_bar_grasp("nail", shaft, rng)
+        R = G[:3, :3]
+        assert np.allclose(R.T @ R, np.eye(3), atol=1e-9) and np.linalg.det(R) > 0.99
+        a = R[:, 2]
+        assert -0.75 < a[2] <= 0.05                        # level to 45° from above
+        assert np.linalg.norm(G[:2, 3]) < 0.01             # at the shaft
+        assert abs((gm.inverse(G) @ np.array([0, 0, G[2, 3], 1.0]))[1]) < 0.01  # between
+        sides.append(np.arctan2(a[1], a[0]))
+    assert np.ptp(np.unwrap(np.sort(sides))) > 4.0         # from all round
+    G = np.stack([propose_grasp("nail", rng) for _ in range(300)])
+    side = np.abs(G[:, 2, 2]) < 0.75
+    assert side.mean() > 0.5 and (G[side, 2, 3] < top - 0.03).mean() > 0.8

@@ -35,7 +35,7 @@ DEFAULT_TARGETS = {"pick": 100, "move": 300, "place": 60, "push": 60, "pull": 60
 #: Push / Pull's hook position must follow the cube's to within 1-2 cm)
 MODEL_TARGETS = {"pick_hammer": 500, "pick_pot": 500, "pick_mug_pink": 400,
                  "pick_mug_green": 400, "push_cube": 400, "pull_cube": 400,
-                 "regrasp_cube": 200}
+                 "regrasp_cube": 200, "pick_nail": 200}
 #: proposals per chunk (a chunk builds one World, ~0.65 s, and runs these in it)
 ATTEMPTS = {"pick": 30, "move": 30, "place": 12, "push": 16, "pull": 16, "regrasp": 16}
 MAX_CHUNKS = 400

@@ -299,7 +299,7 @@ SOLID_KINDS = ("cube", "hammer", "nail", "lid", "hook")
 #: carried by two hands at its handles (two hands on its rim collide over its centre), and
 #: by length the handles get one grasp in ten
 PART_WEIGHT = {("pot", "handle"): 6.0, ("mug_pink", "handle"): 12.0,
-               ("mug_green", "handle"): 12.0}
+               ("mug_green", "handle"): 12.0, ("nail", "shaft"): 4.0}
 #: a part no wider than this across both horizontal sides and taller than wide is a vertical
 #: bar (a mug's handle): grasped from outside, fingers closing across it
 BAR_WIDTH = 0.02
@@ -315,11 +315,17 @@ def propose_bar_grasp(kind: str, part: Any, rng: np.random.Generator) -> Array:
     direction from the object's axis to the bar), level or pitched down by up to 45°, fingers
     closing across the bar, the grasp frame 2-8 mm outside the bar's centre (the fingertips
     reach 1.1 cm past it, and a mug's wall is 1.1 cm behind its handle), anywhere along it.
-    Away from the rim, so that the opening stays free, and firm when the object is tilted."""
+    Away from the rim, so that the opening stays free, and firm when the object is tilted.
+    A bar on the object's own axis (a nail's shaft) is approached from a random side: held
+    there, below its head, the nail leaves its top free for a hammer to strike."""
     k = KINDS[kind]
     X_OP = k.part_pose_O(part)
     c = X_OP[:3, 3]
-    u = c[:2] / max(float(np.linalg.norm(c[:2])), 1e-9)           # outward, horizontal
+    if float(np.linalg.norm(c[:2])) < 1e-6:    # a bar on the object's axis (a nail's shaft):
+        t = rng.uniform(-np.pi, np.pi)         # from any side
+        u = np.array([np.cos(t), np.sin(t)])
+    else:
+        u = c[:2] / float(np.linalg.norm(c[:2]))                    # outward, horizontal
     half = max(part.size[2] / 2 - 0.012, 0.0)
     p = c + np.array([u[0], u[1], 0.0]) * rng.uniform(0.002, 0.008)
     p[2] += rng.uniform(-half, half)
