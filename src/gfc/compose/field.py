@@ -142,9 +142,10 @@ def model_stacks(groups: list[ModelGroup]) -> tuple[list[_ModelStack], list[Mode
         Q = t = None
         if any(g.Q is not None for g in gs):
             K_D = [(g.idx.shape[0], g.idx.shape[1]) for g in gs]
-            Q = torch.cat([g.Q if g.Q is not None else torch.eye(D).expand(K, D, D)
+            dt = next(g.Q.dtype for g in gs if g.Q is not None)
+            Q = torch.cat([g.Q if g.Q is not None else torch.eye(D, dtype=dt).expand(K, D, D)
                            for g, (K, D) in zip(gs, K_D, strict=True)])
-            t = torch.cat([g.t if g.t is not None else torch.zeros(K, D)
+            t = torch.cat([g.t if g.t is not None else torch.zeros(K, D, dtype=dt)
                            for g, (K, D) in zip(gs, K_D, strict=True)])
         stacks.append(_ModelStack(StackedFactors(models), idx, Q, t))
     return stacks, alone
