@@ -188,10 +188,10 @@ def test_polish_makes_rigid_constraints_exact() -> None:
         assert after[n].max() < 1e-6 < before[n].max(), n
     # as the planner projects (every constraint at one weight), the fingers end out of the
     # pot's walls and on it, within the planner's tolerance, in all but at most one candidate
-    from gfc.eval.planner import CONSTRAINT_TOL, CONSTRAINT_WEIGHT
+    from gfc.eval.planner import CONSTRAINT_TOL, CONSTRAINT_WEIGHT, POLISH_STEPS
 
-    planned = energies(polish(layout, res.samples, steps=120, min_weight=CONSTRAINT_WEIGHT,
-                              equal=True, goals=True))
+    planned = energies(polish(layout, res.samples, steps=POLISH_STEPS,
+                              min_weight=CONSTRAINT_WEIGHT, equal=True, goals=True))
     clear = [n for n in planned if n.startswith("grasp clear of pot")]
     assert len(clear) == 2
     for n in clear:

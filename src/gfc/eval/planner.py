@@ -177,11 +177,18 @@ def placements_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> 
     return ok
 
 
+#: most projection steps per plan (it stops early once every candidate has settled). At 120
+#: the Pot carry's rigid ties were still unmet in most candidates: Pot Reorientation, 20
+#: trials, 45% / 75% (top-1 / top-5) at 120 steps against 60% / 95% at 400
+POLISH_STEPS = 400
+
+
 class GFCPlanner:
     """Generative Factor Chaining: compose the skill factors, sample N plans, rank by goal."""
 
     def __init__(self, library: ModelLibrary, *, candidates: int = 10, steps: int = 50,
-                 sampler: str = "sde", polish_steps: int = 120, **sampler_options: Any) -> None:
+                 sampler: str = "sde", polish_steps: int = POLISH_STEPS,
+                 **sampler_options: Any) -> None:
         if candidates < 1:
             raise GFCError(f"candidates must be >= 1, got {candidates}")
         self.library, self.candidates, self.steps = library, candidates, steps
