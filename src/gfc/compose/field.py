@@ -166,7 +166,10 @@ class ComposedField:
         self._groups: dict[tuple[int, ...],
                            list[tuple[SpatialTerm, list[int], torch.Tensor]]] = {}
         self._pose_batches: dict[tuple[object, ...], _PoseBatch] = {}
-        self._nodes: dict[int, list[tuple[int, bool]] | None] = {}   # term id -> _pose_nodes
+        # per set of autograd terms: positions of the pose terms, of the others, and the pose
+        # terms' nodes (_pose_nodes)
+        self._split: dict[tuple[int, ...],
+                          tuple[list[int], list[int], list[list[tuple[int, bool]]]]] = {}
 
     def _batched(self, terms: list[SpatialTerm]
                  ) -> list[tuple[SpatialTerm, list[int], torch.Tensor]]:
@@ -189,8 +192,9 @@ class ComposedField:
         return xf
 
     @staticmethod
-    def group_inputs(g: ModelGroup, xf: torch.Tensor) -> torch.Tensor:
-        """The slices of one model's K instances, each in its factor's frame: (N, K, D)."""
+    def group_inputs(g: ModelGroup | _ModelStack, xf: torch.Tensor) -> torch.Tensor:
+        """The slices of one model's K instances (or a stack's members), each in its factor's
+        frame: (N, K, D)."""
         K, D = g.idx.shape
         xs = xf[:, g.idx.reshape(-1)].reshape(xf.shape[0], K, D)
         if g.Q is not None:
@@ -208,9 +212,7 @@ class ComposedField:
             stacks, groups = self._stacks
             for st in stacks:
                 M, D = st.idx.shape
-                xs = xf[:, st.idx.reshape(-1)].reshape(N, M, D)
-                if st.Q is not None:
-                    xs = torch.einsum("mij,nmj->nmi", st.Q, xs) + st.t      # factors' frames
+                xs = self.group_inputs(st, xf)                              # (N, M, D)
                 s = st.stacked.score(xs.transpose(0, 1), sigma).transpose(0, 1)  # (N, M, D)
                 if st.Q is not None:
                     s = torch.einsum("mij,nmi->nmj", st.Q, s)               # back by Qᵀ
@@ -244,16 +246,19 @@ class ComposedField:
                 auto.append((term, w))
         if auto:
             N = xf.shape[0]
-            nodes = [self._nodes[id(t)] if id(t) in self._nodes
-                     else self._nodes.setdefault(id(t), _pose_nodes(t)) for t, _ in auto]
-            pose = [a for a, ns in zip(auto, nodes, strict=True) if ns is not None]
-            rest = [a for a, ns in zip(auto, nodes, strict=True) if ns is None]
+            key = tuple(id(t) for t, _ in auto)
+            if key not in self._split:   # depends on the terms only, not on σ or x
+                ns = [_pose_nodes(t) for t, _ in auto]
+                self._split[key] = ([i for i, n in enumerate(ns) if n is not None],
+                                    [i for i, n in enumerate(ns) if n is None],
+                                    [n for n in ns if n is not None])
+            pose_at, rest_at, nodes = self._split[key]
+            pose, rest = [auto[i] for i in pose_at], [auto[i] for i in rest_at]
             with torch.enable_grad():
                 xg = xf.detach().requires_grad_(True)
                 total = xg.new_zeros(())
                 if pose:
-                    total = total + self._pose_energy(
-                        xg, pose, [ns for ns in nodes if ns is not None])
+                    total = total + self._pose_energy(xg, pose, nodes)
                 ws = [w for _, w in rest]
                 for rep, members, idx in self._batched([t for t, _ in rest]):
                     T, D = idx.shape

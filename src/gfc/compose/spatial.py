@@ -46,6 +46,17 @@ def _rotate(R: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 Poses = Sequence[tuple[torch.Tensor, torch.Tensor]]
 
 
+def _stack_padded(rows: Sequence[torch.Tensor], fill: torch.Tensor, repeat: int
+                  ) -> torch.Tensor:
+    """Members' sets (each (S_i, ...)) stacked to (M, S, ...), padded to the largest S with
+    ``fill`` (one element's value), each member's set repeated for ``repeat`` rows."""
+    S = max(int(r.shape[0]) for r in rows)
+    fill = fill.to(torch.float64)
+    out = torch.stack([torch.cat([r.to(torch.float64),
+                                  fill.expand(S - int(r.shape[0]), *fill.shape)]) for r in rows])
+    return out.repeat_interleave(repeat, dim=0)
+
+
 class _PoseEnergy:
     """Base: ``n`` pose nodes of 9 dims each; ``energy`` receives (N, 9n), ``energy_poses``
     the nodes' (positions (N, 3) in metres, rotations (N, 3, 3)).
@@ -345,15 +356,10 @@ class GripperClear(_PoseEnergy):
         """Every member's spheres, one set per row, padded to the largest set with spheres of
         radius −1 m (they never reach a box, so they add nothing)."""
         out = copy.copy(self)
-        assert all(isinstance(m, GripperClear) for m in members)
-        S = max(int(m.sphere_r.numel()) for m in members)          # type: ignore[attr-defined]
-        c = torch.zeros(len(members), S, 3, dtype=torch.float64)
-        r = torch.full((len(members), S), -1.0, dtype=torch.float64)
-        for i, m in enumerate(members):
-            k = int(m.sphere_r.numel())                              # type: ignore[attr-defined]
-            c[i, :k], r[i, :k] = m.sphere_c, m.sphere_r              # type: ignore[attr-defined]
-        out.sphere_c = c.repeat_interleave(rows, dim=0)              # (M·rows, S, 3)
-        out.sphere_r = r.repeat_interleave(rows, dim=0)              # (M·rows, S)
+        ms = [m for m in members if isinstance(m, GripperClear)]
+        assert len(ms) == len(members)
+        out.sphere_c = _stack_padded([m.sphere_c for m in ms], torch.zeros(3), rows)
+        out.sphere_r = _stack_padded([m.sphere_r for m in ms], torch.tensor(-1.0), rows)
         return out
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:
@@ -411,18 +417,11 @@ class GraspClear(_PoseEnergy):
         """Every member's part boxes, one set per row, padded to the largest set with empty
         boxes 100 m away (no overlap, no gradient)."""
         out = copy.copy(self)
-        assert all(isinstance(m, GraspClear) for m in members)
-        B = max(int(m.cb.shape[0]) for m in members)                 # type: ignore[attr-defined]
-        cb = torch.zeros(len(members), B, 3, dtype=torch.float64)
-        cb[..., 0] = 100.0
-        Rb = torch.eye(3, dtype=torch.float64).repeat(len(members), B, 1, 1)
-        hb = torch.zeros(len(members), B, 3, dtype=torch.float64)
-        for i, m in enumerate(members):
-            k = int(m.cb.shape[0])                                    # type: ignore[attr-defined]
-            cb[i, :k], Rb[i, :k], hb[i, :k] = m.cb, m.Rb, m.hb        # type: ignore[attr-defined]
-        out.cb = cb.repeat_interleave(rows, dim=0)                    # (M·rows, B, 3)
-        out.Rb = Rb.repeat_interleave(rows, dim=0)                    # (M·rows, B, 3, 3)
-        out.hb = hb.repeat_interleave(rows, dim=0)                    # (M·rows, B, 3)
+        ms = [m for m in members if isinstance(m, GraspClear)]
+        assert len(ms) == len(members)
+        out.cb = _stack_padded([m.cb for m in ms], torch.full((3,), 100.0), rows)
+        out.Rb = _stack_padded([m.Rb for m in ms], torch.eye(3), rows)
+        out.hb = _stack_padded([m.hb for m in ms], torch.zeros(3), rows)
         return out
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:

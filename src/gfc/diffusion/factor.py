@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,20 @@ INFERENCE_THREADS: int | None = 1
 """Intra-op threads for a score evaluation (None: leave torch's setting). At the sampler's batch
 sizes one thread is as fast as two on this network, and it cannot be slowed down by another busy
 process, which oversubscribed OpenMP threads are, by orders of magnitude."""
+
+
+@contextmanager
+def inference_threads() -> Iterator[None]:
+    """Run a score evaluation on INFERENCE_THREADS intra-op threads, restoring torch's
+    setting afterwards."""
+    threads = torch.get_num_threads()
+    if INFERENCE_THREADS is not None and INFERENCE_THREADS != threads:
+        torch.set_num_threads(INFERENCE_THREADS)
+    try:
+        yield
+    finally:
+        if torch.get_num_threads() != threads:
+            torch.set_num_threads(threads)
 
 
 class LearnedFactor:
@@ -76,15 +91,8 @@ class LearnedFactor:
         sigma = float(sigma)
         if not sigma > 0.0:
             raise ValueError(f"{self.name}: sigma must be > 0, got {sigma}")
-        threads = torch.get_num_threads()
-        if INFERENCE_THREADS is not None and INFERENCE_THREADS != threads:
-            torch.set_num_threads(INFERENCE_THREADS)
-        try:
-            with torch.no_grad():
-                out = self.network(x.to(torch.float32), self._conditioning(sigma))
-        finally:
-            if torch.get_num_threads() != threads:
-                torch.set_num_threads(threads)
+        with inference_threads(), torch.no_grad():
+            out = self.network(x.to(torch.float32), self._conditioning(sigma))
         return out.to(x.dtype)
 
     def score(self, x: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -229,35 +237,28 @@ class StackedFactors:
             raise ValueError(f"expected x of shape ({len(self.factors)}, B, {self.dim}), got "
                              f"{tuple(x.shape)}")
         T, H = self.tokens, self.hidden
-        threads = torch.get_num_threads()
-        if INFERENCE_THREADS is not None and INFERENCE_THREADS != threads:
-            torch.set_num_threads(INFERENCE_THREADS)
-        try:
-            with torch.no_grad():
-                c_in, c_skip, c_out, *mods = self._conditioning(float(sigma))
-                x32 = x.to(torch.float32)
-                tok = torch.baddbmm(self.b_enc, x32 * c_in, self.w_enc).view(M, B, T, H)
-                for i, ((qkv_w, qkv_b), (proj_w, proj_b), (fc1_w, fc1_b), (fc2_w, fc2_b)) in \
-                        enumerate(self.blocks):
-                    shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = mods[6 * i: 6 * i + 6]
-                    y = F.layer_norm(tok, (H,), eps=1e-6) * (1 + scale_a) + shift_a
-                    qkv = torch.baddbmm(qkv_b, y.view(M, B * T, H), qkv_w)
-                    qkv = qkv.view(M * B, T, 3, self.heads, H // self.heads)
-                    q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)   # (M·B, heads, T, H/heads)
-                    a = F.scaled_dot_product_attention(q, k, v).transpose(1, 2)
-                    a = torch.baddbmm(proj_b, a.reshape(M, B * T, H), proj_w)
-                    tok = tok + gate_a * a.view(M, B, T, H)
-                    y = F.layer_norm(tok, (H,), eps=1e-6) * (1 + scale_m) + shift_m
-                    y = F.gelu(torch.baddbmm(fc1_b, y.view(M, B * T, H), fc1_w),
-                               approximate="tanh")
-                    tok = tok + gate_m * torch.baddbmm(fc2_b, y, fc2_w).view(M, B, T, H)
-                shift, scale = mods[-2:]
-                y = F.layer_norm(tok, (H,), eps=1e-6) * (1 + scale) + shift
-                out = torch.baddbmm(self.b_dec, y.reshape(M, B, T * H), self.w_dec)
-                eps = c_skip * x32 - c_out * out
-        finally:
-            if torch.get_num_threads() != threads:
-                torch.set_num_threads(threads)
+        with inference_threads(), torch.no_grad():
+            c_in, c_skip, c_out, *mods = self._conditioning(float(sigma))
+            x32 = x.to(torch.float32)
+            tok = torch.baddbmm(self.b_enc, x32 * c_in, self.w_enc).view(M, B, T, H)
+            for i, ((qkv_w, qkv_b), (proj_w, proj_b), (fc1_w, fc1_b), (fc2_w, fc2_b)) in \
+                    enumerate(self.blocks):
+                shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = mods[6 * i: 6 * i + 6]
+                y = F.layer_norm(tok, (H,), eps=1e-6) * (1 + scale_a) + shift_a
+                qkv = torch.baddbmm(qkv_b, y.view(M, B * T, H), qkv_w)
+                qkv = qkv.view(M * B, T, 3, self.heads, H // self.heads)
+                q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)   # (M·B, heads, T, H/heads)
+                a = F.scaled_dot_product_attention(q, k, v).transpose(1, 2)
+                a = torch.baddbmm(proj_b, a.reshape(M, B * T, H), proj_w)
+                tok = tok + gate_a * a.view(M, B, T, H)
+                y = F.layer_norm(tok, (H,), eps=1e-6) * (1 + scale_m) + shift_m
+                y = F.gelu(torch.baddbmm(fc1_b, y.view(M, B * T, H), fc1_w),
+                           approximate="tanh")
+                tok = tok + gate_m * torch.baddbmm(fc2_b, y, fc2_w).view(M, B, T, H)
+            shift, scale = mods[-2:]
+            y = F.layer_norm(tok, (H,), eps=1e-6) * (1 + scale) + shift
+            out = torch.baddbmm(self.b_dec, y.reshape(M, B, T * H), self.w_dec)
+            eps = c_skip * x32 - c_out * out
         return eps.to(x.dtype)
 
     def score(self, x: torch.Tensor, sigma: float) -> torch.Tensor:
