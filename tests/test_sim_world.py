@@ -3,6 +3,7 @@ import sys
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from gfc import geometry as gm
 from gfc.errors import GFCError
@@ -110,6 +111,29 @@ def test_ik_recipe_solves_reachable_poses(hammer_world):
             assert dp < 1e-3 and dr < 1e-2
             solved += 1
     assert solved >= 28
+
+
+# grasp poses (X_BE, in the arm's base) that executions declared unreachable with 12 random
+# restarts: low and close to the base, one of a mug tilted 40 degrees, one of a hand-over
+HARD_REACHABLE_X_BE = [
+    [[0.7551, -0.0073, 0.6556, 0.3743], [-0.0173, -0.9998, 0.0088, -0.0536],
+     [0.6554, -0.018, -0.7551, 0.0468]],
+    [[0.0891, 0.1232, 0.9884, 0.3964], [0.9959, -0.0243, -0.0867, -0.169],
+     [0.0133, 0.9921, -0.1248, 0.0335]],
+]
+
+
+@pytest.mark.parametrize("rows", HARD_REACHABLE_X_BE)
+def test_ik_restarts_solve_low_poses_close_to_the_base(hammer_world, rows):
+    kin = hammer_world.planning.arms["left"]
+    X_BE = np.vstack([np.asarray(rows), [0.0, 0.0, 0.0, 1.0]])
+    X_BE[:3, :3] = Rotation.from_matrix(X_BE[:3, :3]).as_matrix()   # rounded: re-orthonormalise
+    X_WE = kin.X_WB @ X_BE
+    assert kin.ik(X_WE, None, np.random.default_rng(0), restarts=12) is None
+    q = kin.ik(X_WE, None, np.random.default_rng(0))
+    assert q is not None
+    dp, dr = gm.pose_distance(kin.fk(q), X_WE)
+    assert dp < 1e-3 and dr < 1e-2
 
 
 def test_home_is_collision_free(hammer_world):

@@ -35,6 +35,11 @@ MAX_VEL = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
 
 IK_POS_TOL = 1e-3
 IK_ROT_TOL = 1e-2
+#: random restarts after the seeds. Of the poses that 12 restarts declared unreachable in
+#: Pour Cup and Hammer Place executions, half (10 of 17, low grasps close to the base) were
+#: solved with more: up to 140 restarts were needed. Only a failing pose pays for them (100
+#: restarts of a truly unreachable pose: about 0.4 s)
+IK_RESTARTS = 100
 
 
 @dataclass
@@ -83,7 +88,7 @@ class KinematicArm:
         return q
 
     def ik(self, X_WE: Array, q_seed: Array | None = None, rng: np.random.Generator | None = None,
-           restarts: int = 12, refine: int = 3, accept: object = None,
+           restarts: int = IK_RESTARTS, refine: int = 3, accept: object = None,
            use_home: bool = True) -> Array | None:
         """Joint angles reaching X_WE within 1 mm / 0.01 rad, or None.
 

@@ -31,6 +31,7 @@ from gfc.sim.arm import (
     FINGER_OPEN,
     GRIPPER_LINKS,
     HOME_Q,
+    IK_RESTARTS,
     MAX_TORQUE,
     MAX_VEL,
 )
@@ -226,7 +227,7 @@ class World:
         return Query(arms, carry, allow(*extra_allow), margin)
 
     def ik(self, arm: str, X_WE: Array, query: Query | None = None,
-           q_seed: Array | None = None, restarts: int = 12) -> Array | None:
+           q_seed: Array | None = None, restarts: int = IK_RESTARTS) -> Array | None:
         """IK on the kinematic copy; with a query, only collision-free solutions count."""
         ps = self.planning
         kin = ps.arms[arm]
