@@ -236,3 +236,35 @@ def test_grasp_clear_with_hold_needs_the_object_between_the_fingers() -> None:
     (c, h) = FINGER_GAP_E
     finger = GRIPPER_BOXES_E[1]
     assert abs(c[1] + h[1] - (finger[0][1] - finger[1][1])) < 1e-9
+
+
+def test_gripper_above_is_the_hands_lowest_point_over_the_surface() -> None:
+    """GripperAbove on (X_WO, X_OG): zero for a hand from above with its fingertips over the
+    surface; for a hand from below, the squared shortfall of each box's lowest corner, the
+    same as the boxes' corners computed here; and its gradient moves the grasp."""
+    import torch
+
+    from gfc.compose.spatial import GripperAbove
+    from gfc.geometry import POS_SCALE
+    from gfc.skills.regrasp import GRIPPER_BOXES_E
+
+    floor = 0.01
+    e = GripperAbove(GRIPPER_BOXES_E, floor, 0.005)
+    X_WO = gm.make((0.5, 0.1, 0.03), gm.rot_z(0.3))            # a handle 2 cm over the floor
+    from_above = gm.make((0.0, 0.0, 0.0), gm.rot_x(np.pi))      # E's z (approach) down
+    from_below = gm.make((0.0, 0.0, 0.0), gm.rot_x(0.2))        # approach up, tilted
+    x = torch.tensor(np.concatenate([gm.pose_to_vec9(X_WO), gm.pose_to_vec9(from_above)]))
+    assert float(e.energy(x[None])[0]) == 0.0
+    x = torch.tensor(np.concatenate([gm.pose_to_vec9(X_WO), gm.pose_to_vec9(from_below)]),
+                     requires_grad=True)
+    E = e.energy(x[None])[0]
+    X_WE = X_WO @ from_below
+    want = 0.0
+    for c, h in GRIPPER_BOXES_E:
+        corners = [np.asarray(c) + np.asarray(h) * np.array(s) for s in
+                   np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T]
+        low = min((X_WE[:3, :3] @ k + X_WE[:3, 3])[2] for k in corners)
+        want += (max(0.0, floor + 0.005 - low) / POS_SCALE) ** 2
+    assert want > 0.1 and abs(float(E) - want) < 1e-9 * want
+    E.backward()
+    assert x.grad is not None and float(x.grad[9:].abs().max()) > 0.0   # reaches the grasp

@@ -494,3 +494,36 @@ class Uncrossed(_PoseEnergy):
         (_, R), (pa, _), (pb, _) = poses
         along = (_t(self.axis, pa) * _rotate(R, pa - pb)).sum(-1)     # world frame
         return ((_t(self.margin, pa) - along).clamp_min(0.0) / POS_SCALE) ** 2
+
+
+class GripperAbove(_PoseEnergy):
+    """A gripper holding an object at a grasp keeps its boxes above a horizontal surface:
+    nodes (the object X_WO, the grasp X_OG); the gripper is at X_WE = X_WO X_OG, and each box
+    (centre, half extents axis-aligned in E) has its lowest point at least ``height`` +
+    ``margin`` (world z): the squared shortfall summed over the boxes. A place's
+    pre-condition on the grasp: a hammer taken from below at a hand-over cannot be set down
+    in a box, the hand would be under its floor."""
+
+    n_nodes = 2
+    row_params = ("height",)
+
+    def __init__(self, boxes_E: Sequence[tuple[Sequence[float], Sequence[float]]],
+                 height: float, margin: float = 0.0) -> None:
+        super().__init__()
+        f64 = torch.float64
+        self.box_c = torch.tensor([list(c) for c, _ in boxes_E], dtype=f64)       # (K, 3)
+        self.box_h = torch.tensor([list(h) for _, h in boxes_E], dtype=f64)       # (K, 3)
+        self.height = float(height)
+        self.margin = float(margin)
+
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        (po, Ro), (pg, Rg) = poses
+        dt = po.dtype
+        R = Ro @ Rg                                                      # R_WE (N, 3, 3)
+        p = po + _rotate(Ro, pg)                                         # p_WE (N, 3)
+        c = p[:, None, :] + torch.einsum("nij,kj->nki", R, self.box_c.to(dt))   # (N, K, 3)
+        reach = (R[:, 2, None, :].abs() * self.box_h.to(dt)).sum(-1)     # (N, K) half height
+        lowest = c[:, :, 2] - reach
+        height = _t(self.height, po)
+        floor = (height[:, None] if height.ndim == 1 else height) + self.margin
+        return (((floor - lowest).clamp_min(0.0) / POS_SCALE) ** 2).sum(-1)

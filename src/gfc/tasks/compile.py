@@ -24,6 +24,7 @@ from gfc.compose.analytic import QuadraticEnergy
 from gfc.compose.spatial import (
     FootprintsApart,
     GraspClear,
+    GripperAbove,
     GripperClear,
     InRegion,
     MinDistance,
@@ -79,6 +80,9 @@ APART_WEIGHT = CONSTRAINT_WEIGHT / 2
 RIGID_ROT_WEIGHT = 4.0
 PLACE_CLEARANCE = 0.02    # m between footprints of a placed object and the others
 GRIPPER_MARGIN = 0.01     # m between a gripper and an object the other arm holds
+#: m from a placing hand's lowest point down to the surface: in the collected hammer places
+#: (table and box) that point was 0.6 mm under to 6.5 mm (median) over it
+HAND_ABOVE_MARGIN = 0.0
 #: the shoulder (joint 2's axis) in the arm's base; the wrist, 0.21 m behind the grasp frame
 #: along its approach axis; and the farthest the wrist gets from the shoulder. In the collected
 #: data (3955 successful gripper poses of every Pick, Place and Move model) the grasp frame
@@ -458,6 +462,22 @@ class _Builder:
                 f"released {c.args['obj']} ({c.arm}) @{c.step}",
                 (b.nodes["effect_obj"], b.nodes["effect_ee"], str(self.grasp[c.arm])),
                 RelativeIs(RIGID_ROT_WEIGHT), RIGID_WEIGHT, reads=(str(self.grasp[c.arm]),)))
+        if c.skill == "place" and self.grasp.get(c.arm) and "effect_obj" in b.nodes and \
+                not covering(self.kinds[c.args["obj"]], self.kinds[c.args["target"]]):
+            # the hand above the surface it sets the object on, at the grasp it holds it by:
+            # the place's pre-condition on that grasp (of Hammer Place's top-5 candidates,
+            # 21 of 30 had the receiving hand up to 10 cm under the box's floor at the place,
+            # grasps from below that suit the hand-over in the air)
+            target = c.args["target"]
+            kind_t = self.kinds[target]
+            X_WT = np.eye(4) if kind_t == "table" else support_frame(
+                kind_t, self.scene.object(target).X_WO)
+            from gfc.skills.regrasp import GRIPPER_BOXES_E
+
+            self.graph.spatial.append(SpatialFactor(
+                f"hand above {target} ({c.arm}) @{c.step}",
+                (b.nodes["effect_obj"], str(self.grasp[c.arm])),
+                GripperAbove(GRIPPER_BOXES_E, float(X_WT[2, 3]), HAND_ABOVE_MARGIN), CW))
         if c.skill == "place" and "effect_obj" in b.nodes and not covering(
                 self.kinds[c.args["obj"]], self.kinds[c.args["target"]]):
             # the placed object rests flat (a cube on any face, the others as designed): a
