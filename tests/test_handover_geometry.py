@@ -268,3 +268,42 @@ def test_gripper_above_is_the_hands_lowest_point_over_the_surface() -> None:
     assert want > 0.1 and abs(float(E) - want) < 1e-9 * want
     E.backward()
     assert x.grad is not None and float(x.grad[9:].abs().max()) > 0.0   # reaches the grasp
+
+
+def test_tilted_clear_is_the_clearance_of_the_executed_tilt() -> None:
+    """TiltedClear equals GripperClear of the other gripper against the source (or its
+    gripper) turned as Pour turns it: by TILT about the horizontal axis through the source's
+    opening, across the direction to the target's axis, tipping the opening toward it."""
+    from gfc.compose.spatial import GripperClear, TiltedClear
+    from gfc.sim.objects import KINDS
+    from gfc.skills.pour import TILT, _axis_angle
+    from gfc.skills.regrasp import GRIPPER_BOXES_E, gripper_spheres_E
+
+    op_s, op_d = KINDS["mug_pink"].point_O("opening"), KINDS["mug_green"].point_O("opening")
+    X_D = gm.make((0.5, 0.0, 0.05), gm.rot_z(0.4))
+    b = X_D[:3, :3] @ op_d + X_D[:3, 3]
+    X_S = gm.make(b + np.array([-0.05, 0.0, 0.13]) - op_s, gm.rot_z(1.0))
+    a = X_S[:3, :3] @ op_s + X_S[:3, 3]
+    u = np.r_[(b - a)[:2] / np.linalg.norm((b - a)[:2]), 0.0]
+    T = gm.make(a) @ gm.make(R=_axis_angle(np.cross([0.0, 0.0, 1.0], u), TILT)) @ gm.make(-a)
+    tilted_S = T @ X_S
+    assert (tilted_S[:3, :3] @ KINDS["mug_pink"].dirs["axis"])[:2] @ u[:2] > 0.5  # toward D
+    X_G = X_S @ gm.make((0.06, 0.0, 0.04), gm.rot_y(-np.pi / 2))   # the source's gripper
+    spheres = KINDS["mug_pink"].clearance_spheres_O()
+    mug = TiltedClear(GRIPPER_BOXES_E, spheres, 0.01, op_s, op_d, TILT)
+    hand = TiltedClear(GRIPPER_BOXES_E, gripper_spheres_E(), 0.01, op_s, op_d, TILT,
+                       carried=True)
+    plain_mug = GripperClear(GRIPPER_BOXES_E, spheres, 0.01)
+    plain_hand = GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), 0.01)
+    # the other gripper where the tilted mug's body swings (behind and above the pivot)
+    body_W = tilted_S[:3, 3]
+    for X_E in (gm.make(body_W, gm.rot_x(np.pi)), gm.make(body_W + [0.0, 0.0, 0.5])):
+        want = _e(plain_mug, X_E, tilted_S)
+        assert abs(_e(mug, X_S, X_D, X_E) - want) <= 1e-9 * max(want, 1.0)
+        want = _e(plain_hand, X_E, T @ X_G)
+        assert abs(_e(hand, X_S, X_D, X_G, X_E) - want) <= 1e-9 * max(want, 1.0)
+    assert _e(mug, X_S, X_D, gm.make(body_W, gm.rot_x(np.pi))) > 0.0
+    assert _e(mug, X_S, X_D, gm.make(body_W + [0.0, 0.0, 0.5])) == 0.0
+    # upright, that gripper position is clear of the mug: only the tilt brings them together
+    assert _e(plain_mug, gm.make(body_W, gm.rot_x(np.pi)), X_S) < _e(
+        mug, X_S, X_D, gm.make(body_W, gm.rot_x(np.pi)))

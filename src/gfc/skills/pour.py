@@ -4,8 +4,9 @@ Pre-condition (its spatial factor): the source's opening 3–20 cm above the tar
 within 10 cm of its axis, the target upright (gfc.sim.predicates.pour_aligned). Effect: a
 deterministic tilt of 120° about a horizontal axis through the source's opening, in a
 direction (of 16) that leaves its lip — the rim's lowest point, some 2 cm behind the opening's
-centre at this tilt — over the target's opening, nearest first: each as a straight-line
-motion, then as a planned collision-free motion. Success (``poured``): the source ends tilted
+centre at this tilt — over the target's opening, nearest first: each as a collision-checked
+straight-line motion (unchecked, the tilted mug struck the other hand and turned in the
+fingers), then as a planned collision-free motion. Success (``poured``): the source ends tilted
 past horizontal with its lip above the target's opening.
 """
 
@@ -75,8 +76,9 @@ class Pour(Skill):
             goals = [X for miss, X in tilts if miss < pr.MUG_RADIUS] or [tilts[0][1]]
             world.sync_planning()
             path = None
+            query = world.query((arm,))   # the held mug too: it must not sweep the other hand
             for X_goal in goals:
-                path, _ = world.cartesian_path(arm, X_goal, None, step=0.01)
+                path, _ = world.cartesian_path(arm, X_goal, query, step=0.01)
                 if path is not None:
                     break
             if path is not None:
@@ -85,14 +87,14 @@ class Pour(Skill):
                 q, why = None, None
                 for X_goal in goals:
                     try:
-                        q = solve_target(world, arm, X_goal, world.query((arm,)), "tilted pour")
+                        q = solve_target(world, arm, X_goal, query, "tilted pour")
                         break
                     except Failure as exc:
                         why = why or exc
                 if q is None:
                     assert why is not None
                     raise why
-                transit(world, arm, q, world.query((arm,)), "tilted pour")
+                transit(world, arm, q, query, "tilted pour")
             check_holding(world, arm)
             if not pr.poured(ks, world.object_pose(src), kd, world.object_pose(dst)):
                 raise fail3("after the tilt the source's lip is not above the target")
