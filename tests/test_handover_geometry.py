@@ -232,6 +232,10 @@ def test_grasp_clear_with_hold_needs_the_object_between_the_fingers() -> None:
     lifted = gm.make(top + np.array([0.0, 0.0, 0.08]), down)     # nothing between the fingers
     assert _e(holding, on_wall) == 0.0 == _e(clear_only, on_wall)
     assert _e(clear_only, lifted) == 0.0 < _e(holding, shallow) < _e(holding, lifted)
+    # clear of the object altogether, the shortfall still grows with the distance (a
+    # clamped overlap made it a constant: no gradient back to the object)
+    further = gm.make(top + np.array([0.0, 0.0, 0.12]), down)
+    assert _e(holding, lifted) < _e(holding, further)
     # the hold box is the open fingers' gap: inside the finger boxes' inner faces
     (c, h) = FINGER_GAP_E
     finger = GRIPPER_BOXES_E[1]

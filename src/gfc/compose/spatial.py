@@ -452,10 +452,13 @@ class GraspClear(_PoseEnergy):
                                                                           axes, ca)
         overlap = rA + rB[:, None] - gap.abs()
         overlap = torch.where(valid[:, None], overlap, torch.full_like(overlap, 1e3))
-        depth = overlap.min(dim=-1).values.clamp_min(0.0)                      # (N, A, B)
-        e = ((depth[:, : self.n_clear] / POS_SCALE) ** 2).sum((-1, -2))
+        signed = overlap.min(dim=-1).values      # (N, A, B): < 0, the separation of a pair
+        depth = signed[:, : self.n_clear].clamp_min(0.0)
+        e = ((depth / POS_SCALE) ** 2).sum((-1, -2))
         if self.hold:
-            short = (self.hold_depth - depth[:, self.n_clear].max(dim=-1).values).clamp_min(0.0)
+            # signed, so that a gap clear of every part is still drawn to the nearest one
+            # (clamped, a grasp off the object had a constant shortfall and no gradient)
+            short = (self.hold_depth - signed[:, self.n_clear].max(dim=-1).values).clamp_min(0.0)
             e = e + (short / POS_SCALE) ** 2
         return e
 

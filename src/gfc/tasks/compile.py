@@ -432,6 +432,16 @@ class _Builder:
                 f"grasped {c.args['obj']} ({c.arm}) @{c.step}",
                 (obj_node, b.nodes["effect_ee"], b.action), RelativeIs(RIGID_ROT_WEIGHT),
                 RIGID_WEIGHT, reads=(b.action,)))
+        if c.skill in ("pick", "regrasp") and "effect_ee" in b.nodes:
+            # the pre-grasp pose, APPROACH back along the approach axis, within reach too:
+            # a grasp from above at the edge of the reach has its pre-grasp beyond it
+            from gfc.skills.motion import APPROACH
+
+            X_WB = self.scene.arm_bases[c.arm]
+            centre = X_WB[:3, :3] @ np.asarray(SHOULDER_B) + X_WB[:3, 3]
+            self.graph.spatial.append(SpatialFactor(
+                f"pre-grasp ({c.arm}) within reach @{c.step}", (b.nodes["effect_ee"],),
+                WithinReach(centre, REACH, (0.0, 0.0, WRIST_E[2] - APPROACH)), CW))
         if c.skill in ("pick", "regrasp") and b.action:
             # the open hand and fingers clear of the grasped object's own parts, the gap
             # between the fingers on one of them: composed Pot grasps put a finger in the
@@ -456,6 +466,18 @@ class _Builder:
             self.graph.spatial.append(SpatialFactor(
                 f"hand-over apart @{c.step}", (before[f"ee({other})"], b.nodes["effect_ee"]),
                 MinDistance(HANDOVER_APART, planar=False), APART_WEIGHT))
+            giver_grasp = self.grasp.get(other)
+            if b.action and giver_grasp is not None:
+                # and the two hands clear of each other by their boxes, on the grasps
+                # themselves (both X_OG, so exactly as executed): 23 of 40 Hammer Place
+                # candidates had the hands overlapping. Now that the grasps' hold on the
+                # object has a gradient wherever they are, this no longer pushes the
+                # receiving grasp off the handle
+                from gfc.skills.regrasp import GRIPPER_BOXES_E, gripper_spheres_E
+
+                self.graph.spatial.append(SpatialFactor(
+                    f"hand-over grasps clear @{c.step}", (str(giver_grasp), b.action),
+                    GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), GRIPPER_MARGIN), CW))
         if c.skill == "place" and b.action and self.grasp.get(c.arm) and "effect_ee" in b.nodes:
             # the gripper lets go where the held object is placed, still at its grasp:
             # T(object, gripper) = X_OG (grasp read only, as in the carry)
