@@ -76,7 +76,7 @@ def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler
 def polish(layout: Layout, samples: dict[str, np.ndarray], *, steps: int = 300,
            max_step: float = 0.05, min_weight: float = 0.0,
            equal: bool = False, momentum: float = 0.9,
-           tol: float = 1e-6, goals: bool = False) -> dict[str, np.ndarray]:
+           tol: float = 1e-6, goals: bool = False, reads: bool = True) -> dict[str, np.ndarray]:
     """Gradient steps on the spatial (non-goal) energies alone, at full weight (σ = 0).
 
     The sampler's annealing caps a spatial factor's weight at about 1/(n σ_min²), so rigid-body
@@ -89,7 +89,8 @@ def polish(layout: Layout, samples: dict[str, np.ndarray], *, steps: int = 300,
     heaviest one's weight (all are facts the plan must meet exactly, whatever weight the
     sampler gave them against the skill models). ``goals``: the goal factors take part too,
     whatever their weight (a plan the projection can bring to its goal is a better plan; the
-    ranking still judges every candidate by its goal energy afterwards).
+    ranking still judges every candidate by its goal energy afterwards). ``reads`` False:
+    the nodes a factor only reads (see SpatialFactor.reads) move under it too.
     """
     terms = [t for t in layout.spatial
              if (goals and t.goal) or (not t.goal and t.weight >= min_weight)]
@@ -98,6 +99,8 @@ def polish(layout: Layout, samples: dict[str, np.ndarray], *, steps: int = 300,
     if equal:
         top = max(t.weight for t in terms)
         terms = [dataclasses.replace(t, weight=top) for t in terms]
+    if not reads:
+        terms = [dataclasses.replace(t, moves=None) for t in terms]
     free = layout.free_slices()
     n = next(iter(samples.values())).shape[0]
     x = torch.zeros(n, layout.free_dim, dtype=layout.dtype)

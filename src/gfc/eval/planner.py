@@ -181,6 +181,12 @@ def placements_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> 
 #: the Pot carry's rigid ties were still unmet in most candidates: Pot Reorientation, 20
 #: trials, 45% / 75% (top-1 / top-5) at 120 steps against 60% / 95% at 400
 POLISH_STEPS = 400
+#: whether the projection keeps the factors' read-only nodes (the grasps, in the rigid ties
+#: that carry objects) read only. The grasps' own factors (kept clear of the object, closing
+#: on it) keep a moved grasp a grasp; read only, the later steps' needs (a pour's alignment,
+#: a place's hand above the surface) could not reach them, and in Pour Cup 7 of 10 candidates
+#: kept a broken tie after 400 steps (1600 steps: the same)
+POLISH_READS = False
 
 
 class GFCPlanner:
@@ -204,7 +210,8 @@ class GFCPlanner:
                           seed=seed, denoise=True, **self.options)
         # every candidate projected onto its constraints (no simulator), then ranked
         res.samples = polish(layout, res.samples, steps=self.polish_steps,
-                             min_weight=CONSTRAINT_WEIGHT, equal=True, goals=True)
+                             min_weight=CONSTRAINT_WEIGHT, equal=True, goals=True,
+                             reads=POLISH_READS)
         energy = goal_energies(layout, res)
         clear = handovers_clear(compiled, res.samples)
         placeable = placements_clear(compiled, res.samples)
