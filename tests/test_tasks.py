@@ -188,10 +188,11 @@ def test_polish_makes_rigid_constraints_exact() -> None:
         assert after[n].max() < 1e-6 < before[n].max(), n
     # as the planner projects (every constraint at one weight), the fingers end out of the
     # pot's walls and on it, within the planner's tolerance, in all but at most one candidate
-    from gfc.eval.planner import CONSTRAINT_TOL, CONSTRAINT_WEIGHT, POLISH_STEPS
+    from gfc.eval.planner import CONSTRAINT_TOL, CONSTRAINT_WEIGHT, POLISH_READS, POLISH_STEPS
 
     planned = energies(polish(layout, res.samples, steps=POLISH_STEPS,
-                              min_weight=CONSTRAINT_WEIGHT, equal=True, goals=True))
+                              min_weight=CONSTRAINT_WEIGHT, equal=True, goals=True,
+                              reads=POLISH_READS))
     clear = [n for n in planned if n.startswith("grasp clear of pot")]
     assert len(clear) == 2
     for n in clear:
@@ -413,3 +414,29 @@ def test_projection_can_include_the_goals() -> None:
     np.testing.assert_array_equal(polish(layout, samples, steps=200)["b"], samples["b"])
     np.testing.assert_allclose(polish(layout, samples, steps=400, goals=True)["b"],
                                [[1.0, 0.0], [1.0, 0.0]], atol=1e-4)
+
+
+def test_projection_moves_read_only_nodes_only_when_asked() -> None:
+    """A tie b = u that only reads u, and a constraint b = 1 (here through the observed a = 0):
+    with the reads kept (the planner's choice, gfc.eval.planner.POLISH_READS), u stays and
+    the two conflict;
+    without them, u follows and both are met."""
+    from gfc.compose.analytic import QuadraticEnergy
+    from gfc.compose.sampling import polish
+    from gfc.graph.core import FactorGraph, Node, SpatialFactor, TemporalFactor
+
+    nodes = {"a": Node("a", 1, observed=np.zeros(1)), "u": Node("u", 1), "b": Node("b", 1)}
+    prior = TemporalFactor("prior", ("a", "u", "b"),
+                           GaussianFactor(np.zeros(3), np.eye(3), [1, 1, 1],
+                                          ["pre", "action", "effect"]),
+                           ("pre", "action", "effect"))
+    tie = SpatialFactor("tie", ("u", "b"), QuadraticEnergy(np.zeros(1), 1), 500.0, reads=("u",))
+    at_one = SpatialFactor("at one", ("a", "b"), QuadraticEnergy(np.ones(1), 1), 500.0)
+    layout = FactorGraph(nodes, [prior], [tie, at_one]).compile()
+    samples = {"u": np.zeros((1, 1)), "b": np.zeros((1, 1))}
+    kept = polish(layout, samples, steps=400)
+    np.testing.assert_array_equal(kept["u"], samples["u"])
+    np.testing.assert_allclose(kept["b"], [[0.5]], atol=1e-3)
+    moved = polish(layout, samples, steps=400, reads=False)
+    np.testing.assert_allclose(moved["u"], [[1.0]], atol=1e-3)
+    np.testing.assert_allclose(moved["b"], [[1.0]], atol=1e-3)

@@ -182,11 +182,10 @@ def placements_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> 
 #: trials, 45% / 75% (top-1 / top-5) at 120 steps against 60% / 95% at 400
 POLISH_STEPS = 400
 #: whether the projection keeps the factors' read-only nodes (the grasps, in the rigid ties
-#: that carry objects) read only. The grasps' own factors (kept clear of the object, closing
-#: on it) keep a moved grasp a grasp; read only, the later steps' needs (a pour's alignment,
-#: a place's hand above the surface) could not reach them, and in Pour Cup 7 of 10 candidates
-#: kept a broken tie after 400 steps (1600 steps: the same)
-POLISH_READS = False
+#: that carry objects) read only. Moved by the ties, Pour Cup's broken ties after the
+#: projection fell from 7 of 10 candidates to 4, but the moved grasps failed: 24 of 40 picks
+#: (8 trials) slipped or closed on nothing, against 5 of 40 with the grasps read only
+POLISH_READS = True
 
 
 class GFCPlanner:
