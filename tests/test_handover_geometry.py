@@ -143,6 +143,9 @@ def test_rests_flat_and_within_reach() -> None:
     back = gm.make((0.0, 1.35, 0.333), gm.rot_x(np.pi / 2))        # E's z along world -y
     assert _e(wrist, outward) == 0.0 < _e(wrist, back)
     assert _e(reach, outward) > 0.0      # the grasp-frame limit would refuse both
+    shell = WithinReach((0.0, 0.5, 0.333), 0.80, (0.0, 0.0, -0.21), inner=0.24)
+    close, fine = (gm.make((0.0, 0.5 + d, 0.333), gm.rot_x(-np.pi / 2)) for d in (0.3, 0.5))
+    assert _e(shell, fine) == 0.0 == _e(wrist, close) < _e(shell, close)   # wrist 9 cm out
 
 
 def test_footprints_apart_by_the_separating_axes() -> None:

@@ -232,25 +232,28 @@ class MinDistance(_PoseEnergy):
 
 class WithinReach(_PoseEnergy):
     """A point of the node (``point``, in its own frame: e.g. a gripper's wrist, behind its
-    grasp frame) within ``radius`` of a fixed point (an arm's shoulder, world frame): the
-    squared excess distance, zero inside. The arm's reach limit, which a skill model knows
-    only as far as its data goes."""
+    grasp frame) within ``radius`` of a fixed point (an arm's shoulder, world frame), and at
+    least ``inner`` from it: the squared distance outside that shell, zero inside. The arm's
+    reach, which a skill model knows only as far as its data goes."""
 
-    row_params = ("centre", "radius", "point")
+    row_params = ("centre", "radius", "point", "inner")
 
     def __init__(self, centre: Sequence[float], radius: float,
-                 point: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+                 point: Sequence[float] = (0.0, 0.0, 0.0), inner: float = 0.0) -> None:
         super().__init__()
         self.centre = tuple(float(v) for v in centre)
         self.radius = float(radius)
         self.point = tuple(float(v) for v in point)
+        self.inner = float(inner)
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:
         ((p, R),) = poses
         if isinstance(self.point, torch.Tensor) or any(self.point):
             p = p + _rotate(R, _t(self.point, p))
         dist = ((p - _t(self.centre, p)).square().sum(-1) + 1e-12).sqrt()
-        return ((dist - _t(self.radius, p)).clamp_min(0.0) / POS_SCALE) ** 2
+        out = (dist - _t(self.radius, p)).clamp_min(0.0) + (_t(self.inner, p) - dist
+                                                            ).clamp_min(0.0)
+        return (out / POS_SCALE) ** 2
 
 
 class YawUpright(_PoseEnergy):

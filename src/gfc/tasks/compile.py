@@ -93,6 +93,10 @@ HAND_ABOVE_MARGIN = 0.0
 SHOULDER_B = (0.0, 0.0, 0.333)
 WRIST_E = (0.0, 0.0, -0.21)
 REACH = 0.80
+#: and no nearer than this: over 10,538 collected gripper poses the wrist came within
+#: 0.244 m of the shoulder in 0.5% of them (0.155 m at least); a pre-grasp planned with its
+#: wrist 0.125 m from the shoulder had no IK
+REACH_INNER = 0.24
 POUR_HEIGHT = 0.13        # m from the target mug's opening up to the source's, at Pour
 POUR_BESIDE = (0.03, 0.065)  # m from the target's axis to the source's opening, at Pour
 
@@ -393,8 +397,8 @@ class _Builder:
                 X_WB = self.scene.arm_bases[key[3:-1]]
                 centre = X_WB[:3, :3] @ np.asarray(SHOULDER_B) + X_WB[:3, 3]
                 self.graph.spatial.append(SpatialFactor(
-                    f"{key} within reach @{step}", (node,), WithinReach(centre, REACH, WRIST_E),
-                    CONSTRAINT_WEIGHT))
+                    f"{key} within reach @{step}", (node,),
+                    WithinReach(centre, REACH, WRIST_E, REACH_INNER), CONSTRAINT_WEIGHT))
 
     def update_holding(self, calls: list[SkillCall], bindings: list[StepBinding]) -> None:
         for c, b in zip(calls, bindings, strict=True):
@@ -441,7 +445,8 @@ class _Builder:
             centre = X_WB[:3, :3] @ np.asarray(SHOULDER_B) + X_WB[:3, 3]
             self.graph.spatial.append(SpatialFactor(
                 f"pre-grasp ({c.arm}) within reach @{c.step}", (b.nodes["effect_ee"],),
-                WithinReach(centre, REACH, (0.0, 0.0, WRIST_E[2] - APPROACH)), CW))
+                WithinReach(centre, REACH, (0.0, 0.0, WRIST_E[2] - APPROACH), REACH_INNER),
+                CW))
         if c.skill in ("pick", "regrasp") and b.action:
             # the open hand and fingers clear of the grasped object's own parts, the gap
             # between the fingers on one of them: composed Pot grasps put a finger in the
