@@ -80,6 +80,10 @@ APART_WEIGHT = CONSTRAINT_WEIGHT / 2
 #: at 1 would let 0.1 rad pass for 1.5 cm; the executor allows 0.05 rad and 1 cm
 RIGID_ROT_WEIGHT = 4.0
 PLACE_CLEARANCE = 0.02    # m between footprints of a placed object and the others
+#: m below / above its resting height that a placement may lie: with 5 cm above, the hand's
+#: clearance over a box's floor (GripperAbove) was met by placing the hammer 5 cm up in the air
+#: (19 of 20 candidates), to drop it, rather than by a grasp that can set it down
+PLACE_Z = (0.005, 0.01)
 GRIPPER_MARGIN = 0.01     # m between a gripper and an object the other arm holds
 #: m from a placing hand's lowest point down to the surface: in the collected hammer places
 #: (table and box) that point was 0.6 mm under to 6.5 mm (median) over it
@@ -536,6 +540,12 @@ class _Builder:
                 self.add_energy(f"{obj} clear of {other} @{c.step}",
                                 footprints_apart(self.kinds[obj], kind, PLACE_CLEARANCE),
                                 (b.action, self.cur[other]), CW)
+            # set down on the table, not dropped onto it (the object's design bottom)
+            z0 = -float(KINDS[self.kinds[obj]].aabb_O()[0][2])
+            self.graph.spatial.append(SpatialFactor(
+                f"{obj} on the table @{c.step}", (b.nodes["effect_obj"],),
+                InRegion((-10.0, -10.0, z0 - PLACE_Z[0]), (10.0, 10.0, z0 + PLACE_Z[1])),
+                CONSTRAINT_WEIGHT))
         elif c.skill == "place" and self.kinds[c.args["target"]] in ("box", "hammer_box") \
                 and self.kinds[c.args["obj"]] != "lid":   # a lid on a box covers it
             lo, hi = box_region(self.scene, c.args["target"], self.kinds[c.args["obj"]])
@@ -706,8 +716,8 @@ def box_region(scene: SceneSpec, box: str, kind: str) -> tuple[np.ndarray, np.nd
                         for sx in (-1, 1) for sy in (-1, 1)])
     W = corners @ X_WT[:3, :3].T + X_WT[:3, 3]
     z0 = float(X_WT[2, 3] - lo_O[2])
-    return (np.array([W[:, 0].min(), W[:, 1].min(), z0 - 0.02]),
-            np.array([W[:, 0].max(), W[:, 1].max(), z0 + 0.05]))
+    return (np.array([W[:, 0].min(), W[:, 1].min(), z0 - PLACE_Z[0]]),
+            np.array([W[:, 0].max(), W[:, 1].max(), z0 + PLACE_Z[1]]))
 
 
 def compile_task(task: TaskSpec, scene: SceneSpec, library: ModelLibrary) -> CompiledTask:
