@@ -15,7 +15,6 @@ quaternions q₁, q₂, the quaternion distance, without its sign ambiguity).
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Sequence
 
 import torch
@@ -535,46 +534,3 @@ class GripperAbove(_PoseEnergy):
         floor = (height[:, None] if height.ndim == 1 else height) + self.margin
         return (((floor - lowest).clamp_min(0.0) / POS_SCALE) ** 2).sum(-1)
 
-
-def _about_axis(k: torch.Tensor, angle: float) -> torch.Tensor:
-    """Rotations (N, 3, 3) by ``angle`` about unit axes k (N, 3) (Rodrigues)."""
-    z = torch.zeros_like(k[:, 0])
-    K = torch.stack([torch.stack([z, -k[:, 2], k[:, 1]], -1),
-                     torch.stack([k[:, 2], z, -k[:, 0]], -1),
-                     torch.stack([-k[:, 1], k[:, 0], z], -1)], -2)
-    eye = torch.eye(3, dtype=k.dtype).expand_as(K)
-    return eye + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
-
-
-class TiltedClear(GripperClear):
-    """At a pour: a gripper (the other arm's, node E) clear of a body tilted with the source —
-    the source mug itself, or (``carried``) the gripper that holds it, node G — where the
-    source (node S) is turned by ``angle`` about the horizontal axis through its opening that
-    tips it toward the target's axis (node D), as Pour executes it. Nodes: (S, D, E), or
-    (S, D, G, E) when ``carried``; the spheres are in the tilted body's frame (S's or G's).
-    The pour's pre-condition on the other hand: upright, the mugs are apart, tilted, the
-    source sweeps over the target and its hand."""
-
-    def __init__(self, boxes_E: Sequence[tuple[Sequence[float], Sequence[float]]],
-                 spheres: Sequence[tuple[Sequence[float], float]], margin: float,
-                 opening_s: Sequence[float], opening_d: Sequence[float], angle: float,
-                 carried: bool = False) -> None:
-        super().__init__(boxes_E, spheres, margin)
-        self.n_nodes = 4 if carried else 3
-        self.node_dims = (9,) * self.n_nodes
-        self.opening_s = tuple(float(v) for v in opening_s)
-        self.opening_d = tuple(float(v) for v in opening_d)
-        self.angle = float(angle)
-        self.carried = carried
-
-    def energy_poses(self, poses: Poses) -> torch.Tensor:
-        (ps, Rs), (pd, Rd) = poses[0], poses[1]
-        pm, Rm = poses[2] if self.carried else poses[0]
-        a = ps + Rs @ _t(self.opening_s, ps)                    # the pivot: source's opening
-        b = pd + Rd @ _t(self.opening_d, ps)
-        u = (b - a)[:, :2]
-        u = u / (u.square().sum(-1, keepdim=True) + 1e-12).sqrt()
-        k = torch.stack([-u[:, 1], u[:, 0], torch.zeros_like(u[:, 0])], -1)   # z × u
-        Rk = _about_axis(k, self.angle)                         # tips the source toward u
-        tilted = (a + _rotate(Rk, pm - a), Rk @ Rm)
-        return super().energy_poses([poses[-1], tilted])

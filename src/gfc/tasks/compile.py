@@ -32,7 +32,6 @@ from gfc.compose.spatial import (
     RelativeIs,
     RestsFlat,
     SameRelativePose,
-    TiltedClear,
     Uncrossed,
     WithinReach,
     YawUpright,
@@ -561,25 +560,6 @@ class _Builder:
             self.add_energy(f"pour aligned @{c.step}",
                             pour_aligned(self.kinds[c.args["target"]], self.kinds[c.args["obj"]]),
                             (self.cur[c.args["target"]], self.cur[c.args["obj"]]), CW)
-            # tilted, the source and its hand keep clear of the hand that holds the target:
-            # executed with a collision check, 19 of 27 pours that Pour Cup's candidates
-            # reached struck the other hand (unchecked, the mug turned in the fingers). A
-            # preference (APART_WEIGHT): as a constraint the projection met it at the cost
-            # of the moves (Pour Cup, 20 trials: 20% / 30% without it, 15% / 20% with it)
-            from gfc.skills.pour import TILT
-            from gfc.skills.regrasp import GRIPPER_BOXES_E, gripper_spheres_E
-
-            src, dst = c.args["obj"], c.args["target"]
-            other = f"ee({other_arm(c.arm)})"
-            ops = (KINDS[self.kinds[src]].point_O("opening"),
-                   KINDS[self.kinds[dst]].point_O("opening"))
-            self.add_energy(f"tilted {src} clear of {other} @{c.step}", TiltedClear(
-                GRIPPER_BOXES_E, KINDS[self.kinds[src]].clearance_spheres_O(), GRIPPER_MARGIN,
-                *ops, TILT), (self.cur[src], self.cur[dst], self.cur[other]), APART_WEIGHT)
-            self.add_energy(f"tilted ee({c.arm}) clear of {other} @{c.step}", TiltedClear(
-                GRIPPER_BOXES_E, gripper_spheres_E(), GRIPPER_MARGIN, *ops, TILT, carried=True),
-                (self.cur[src], self.cur[dst], self.cur[f"ee({c.arm})"], self.cur[other]),
-                APART_WEIGHT)
 
     def add_energy(self, name: str, energy: Any, nodes: tuple[str, ...], weight: float,
                    goal: bool = False) -> None:
