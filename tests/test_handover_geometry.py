@@ -275,17 +275,3 @@ def test_gripper_above_is_the_hands_lowest_point_over_the_surface() -> None:
     assert want > 0.1 and abs(float(E) - want) < 1e-9 * want
     E.backward()
     assert x.grad is not None and float(x.grad[9:].abs().max()) > 0.0   # reaches the grasp
-
-
-def test_facing_away_keeps_the_source_on_the_far_side_of_the_other_arm() -> None:
-    """FacingAway: zero with B's point on the side of A's point away from C, the squared
-    excess of the directions' cosine otherwise, whatever the distances."""
-    from gfc.compose.spatial import FacingAway
-
-    e = FacingAway((0.0, 0.0, 0.1), (0.0, 0.0, 0.2), (1.0, 0.0, 0.3))
-    A = gm.make((0.5, 0.0, 0.0))
-    away, across, toward = (gm.make((0.5 + dx, dy, 0.05)) for dx, dy in
-                            ((-0.05, 0.0), (0.0, 0.05), (0.04, 0.03)))
-    assert _e(e, A, away) == 0.0 == _e(e, A, across)
-    assert abs(_e(e, A, toward) - 0.8**2) < 1e-9     # cos = 0.04 / 0.05
-    assert abs(_e(e, A, gm.make((0.58, 0.06, 0.05))) - 0.8**2) < 1e-9   # twice as far

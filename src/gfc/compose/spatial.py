@@ -534,28 +534,3 @@ class GripperAbove(_PoseEnergy):
         floor = (height[:, None] if height.ndim == 1 else height) + self.margin
         return (((floor - lowest).clamp_min(0.0) / POS_SCALE) ** 2).sum(-1)
 
-
-
-class FacingAway(_PoseEnergy):
-    """Point B of node B lies on the side of point A of node A away from a fixed point C
-    (world): the horizontal directions u (A to B) and w (A to C) have u·w <= ``max_cos``; the
-    squared excess. At a pour, the source beside the target and away from the other arm, so
-    that the tilt does not swing the source over that arm's forearm. Nodes: (A, B)."""
-
-    n_nodes = 2
-
-    def __init__(self, point_a: Sequence[float], point_b: Sequence[float],
-                 centre: Sequence[float], max_cos: float = 0.0) -> None:
-        super().__init__()
-        self.point_a, self.point_b = tuple(map(float, point_a)), tuple(map(float, point_b))
-        self.centre = tuple(float(v) for v in centre)
-        self.max_cos = float(max_cos)
-
-    def energy_poses(self, poses: Poses) -> torch.Tensor:
-        (pa, Ra), (pb, Rb) = poses
-        a = pa + Ra @ _t(self.point_a, pa)
-        b = pb + Rb @ _t(self.point_b, pa)
-        u, w = (b - a)[:, :2], (_t(self.centre, pa)[:2] - a[:, :2])
-        u = u / (u.square().sum(-1, keepdim=True) + 1e-12).sqrt()
-        w = w / (w.square().sum(-1, keepdim=True) + 1e-12).sqrt()
-        return ((u * w).sum(-1) - self.max_cos).clamp_min(0.0) ** 2

@@ -22,7 +22,6 @@ import numpy as np
 from gfc import geometry as gm
 from gfc.compose.analytic import QuadraticEnergy
 from gfc.compose.spatial import (
-    FacingAway,
     FootprintsApart,
     GraspClear,
     GripperAbove,
@@ -561,15 +560,6 @@ class _Builder:
             self.add_energy(f"pour aligned @{c.step}",
                             pour_aligned(self.kinds[c.args["target"]], self.kinds[c.args["obj"]]),
                             (self.cur[c.args["target"]], self.cur[c.args["obj"]]), CW)
-            # beside the target on the side away from the other arm: tilted toward the target,
-            # the source swings up on its own side, where the other arm's forearm reaches in
-            # (Pour Cup: 8 of 20 judged executions ended with the tilted pose in collision)
-            X_WB = self.scene.arm_bases[other_arm(c.arm)]
-            shoulder = X_WB[:3, :3] @ np.asarray(SHOULDER_B) + X_WB[:3, 3]
-            self.add_energy(f"pour away from the {other_arm(c.arm)} arm @{c.step}", FacingAway(
-                KINDS[self.kinds[c.args["target"]]].point_O("opening"),
-                KINDS[self.kinds[c.args["obj"]]].point_O("opening"), shoulder),
-                (self.cur[c.args["target"]], self.cur[c.args["obj"]]), APART_WEIGHT)
 
     def add_energy(self, name: str, energy: Any, nodes: tuple[str, ...], weight: float,
                    goal: bool = False) -> None:
