@@ -275,3 +275,19 @@ def test_gripper_above_is_the_hands_lowest_point_over_the_surface() -> None:
     assert want > 0.1 and abs(float(E) - want) < 1e-9 * want
     E.backward()
     assert x.grad is not None and float(x.grad[9:].abs().max()) > 0.0   # reaches the grasp
+
+
+def test_footprint_apart_from_a_fixed_frame_equals_the_two_node_energy() -> None:
+    """FootprintApartFrom (the other footprint's frame fixed, e.g. an arm's base) is
+    FootprintsApart with that frame as its second node."""
+    from gfc.compose.spatial import FootprintApartFrom, FootprintsApart
+    from gfc.tasks.compile import BASE_FOOTPRINT, footprint
+
+    ca, ha = footprint("lid")
+    X_WB = gm.make((0.0, 0.4, 0.0), gm.rot_z(-0.3))
+    fixed = FootprintApartFrom(ca, ha, *BASE_FOOTPRINT, 0.02, X_WB)
+    both = FootprintsApart(ca, ha, *BASE_FOOTPRINT, 0.02)
+    for x in (0.1, 0.25, 0.5):
+        X_WO = gm.make((x, 0.35, 0.01), gm.rot_z(0.7))
+        assert abs(_e(fixed, X_WO) - _e(both, X_WO, X_WB)) < 1e-12
+    assert _e(fixed, gm.make((0.1, 0.35, 0.01))) > 0.0 == _e(fixed, gm.make((0.6, 0.35, 0.01)))

@@ -314,6 +314,26 @@ class FootprintsApart(_PoseEnergy):
         return (depth / POS_SCALE) ** 2
 
 
+class FootprintApartFrom(FootprintsApart):
+    """FootprintsApart against a fixed footprint (its frame's pose X_WF given, 4x4): e.g. an
+    arm's base link, which no node represents. Node: (A,)."""
+
+    n_nodes = 1
+
+    def __init__(self, centre_a: Sequence[float], half_a: Sequence[float],
+                 centre_b: Sequence[float], half_b: Sequence[float], margin: float,
+                 X_WF: object) -> None:
+        super().__init__(centre_a, half_a, centre_b, half_b, margin)
+        X = torch.as_tensor(X_WF, dtype=torch.float64)
+        self.p_F, self.R_F = X[:3, 3], X[:3, :3]
+
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        ((pa, Ra),) = poses
+        n = pa.shape[0]
+        fixed = (self.p_F.to(pa.dtype).expand(n, 3), self.R_F.to(pa.dtype).expand(n, 3, 3))
+        return super().energy_poses([(pa, Ra), fixed])
+
+
 class RestsFlat(_PoseEnergy):
     """A placed object resting as it can rest: its design "up" axis along world +z, the
     squared distance ‖R e_z − e_z‖² (0.1 rad of tilt costs 0.01); or, ``any_face``, any of

@@ -22,6 +22,7 @@ import numpy as np
 from gfc import geometry as gm
 from gfc.compose.analytic import QuadraticEnergy
 from gfc.compose.spatial import (
+    FootprintApartFrom,
     FootprintsApart,
     GraspClear,
     GripperAbove,
@@ -79,6 +80,8 @@ APART_WEIGHT = CONSTRAINT_WEIGHT / 2
 #: at 1 would let 0.1 rad pass for 1.5 cm; the executor allows 0.05 rad and 1 cm
 RIGID_ROT_WEIGHT = 4.0
 PLACE_CLEARANCE = 0.02    # m between footprints of a placed object and the others
+#: an arm's base link in its base frame B (pybullet's bounds of panda_link0): centre, half
+BASE_FOOTPRINT = ((-0.041, 0.0), (0.117, 0.099))
 #: m below / above its resting height that a placement may lie: with 5 cm above, the hand's
 #: clearance over a box's floor (GripperAbove) was met by placing the hammer 5 cm up in the air
 #: (19 of 20 candidates), to drop it, rather than by a grasp that can set it down
@@ -539,6 +542,14 @@ class _Builder:
                 self.add_energy(f"{obj} clear of {other} @{c.step}",
                                 footprints_apart(self.kinds[obj], kind, PLACE_CLEARANCE),
                                 (b.action, self.cur[other]), CW)
+            # and of the arms' bases (Hammer Nail: 6 of 47 lid placements reached had the
+            # lid's pre-place pose in the left arm's base link)
+            ca, ha = footprint(self.kinds[obj])
+            for arm in self.scene.arm_bases:
+                self.add_energy(f"{obj} clear of the {arm} arm's base @{c.step}",
+                                FootprintApartFrom(ca, ha, BASE_FOOTPRINT[0], BASE_FOOTPRINT[1],
+                                                   PLACE_CLEARANCE, self.scene.arm_bases[arm]),
+                                (b.action,), CW)
             # set down on the table, not dropped onto it (the object's design bottom)
             z0 = -float(KINDS[self.kinds[obj]].aabb_O()[0][2])
             self.graph.spatial.append(SpatialFactor(
@@ -673,13 +684,15 @@ def grasp_clear(kind: str) -> GraspClear:
                       hold_depth=GRASP_HOLD_DEPTH)
 
 
-def footprints_apart(kind_a: str, kind_b: str, margin: float) -> FootprintsApart:
-    """Two kinds' footprints (their xy bounds in their own frames) ``margin`` apart."""
-    def rect(kind: str) -> tuple[np.ndarray, np.ndarray]:
-        lo, hi = KINDS[kind].aabb_O()
-        return (lo[:2] + hi[:2]) / 2, (hi[:2] - lo[:2]) / 2
+def footprint(kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """A kind's footprint: the centre and half extents of its xy bounds in its own frame."""
+    lo, hi = KINDS[kind].aabb_O()
+    return (lo[:2] + hi[:2]) / 2, (hi[:2] - lo[:2]) / 2
 
-    (ca, ha), (cb, hb) = rect(kind_a), rect(kind_b)
+
+def footprints_apart(kind_a: str, kind_b: str, margin: float) -> FootprintsApart:
+    """Two kinds' footprints ``margin`` apart."""
+    (ca, ha), (cb, hb) = footprint(kind_a), footprint(kind_b)
     return FootprintsApart(ca, ha, cb, hb, margin)
 
 
