@@ -272,7 +272,7 @@ def test_gripper_above_is_the_hands_lowest_point_over_the_surface() -> None:
                    np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T]
         low = min((X_WE[:3, :3] @ k + X_WE[:3, 3])[2] for k in corners)
         want += (max(0.0, floor + 0.005 - low) / POS_SCALE) ** 2
-    assert want > 0.1 and abs(float(E) - want) < 1e-9 * want
+    assert want > 0.1 and abs(float(E.detach()) - want) < 1e-9 * want
     E.backward()
     assert x.grad is not None and float(x.grad[9:].abs().max()) > 0.0   # reaches the grasp
 
