@@ -277,17 +277,19 @@ def test_gripper_above_is_the_hands_lowest_point_over_the_surface() -> None:
     assert x.grad is not None and float(x.grad[9:].abs().max()) > 0.0   # reaches the grasp
 
 
-def test_footprint_apart_from_a_fixed_frame_equals_the_two_node_energy() -> None:
-    """FootprintApartFrom (the other footprint's frame fixed, e.g. an arm's base) is
-    FootprintsApart with that frame as its second node."""
-    from gfc.compose.spatial import FootprintApartFrom, FootprintsApart
-    from gfc.tasks.compile import BASE_FOOTPRINT, footprint
+def test_placements_keep_clear_of_the_arm_bases() -> None:
+    """A table placement's footprint against each arm's base link, a rectangle in the
+    table's frame: a lid set down against the left base costs, one 30 cm in front does not;
+    a turned base frame gives the bounds of its turned footprint."""
+    from gfc.compose.spatial import FootprintsApart
+    from gfc.tasks.compile import BASE_FOOTPRINT, PLACE_CLEARANCE, footprint, footprint_in_W
 
-    ca, ha = footprint("lid")
-    X_WB = gm.make((0.0, 0.4, 0.0), gm.rot_z(-0.3))
-    fixed = FootprintApartFrom(ca, ha, *BASE_FOOTPRINT, 0.02, X_WB)
-    both = FootprintsApart(ca, ha, *BASE_FOOTPRINT, 0.02)
-    for x in (0.1, 0.25, 0.5):
-        X_WO = gm.make((x, 0.35, 0.01), gm.rot_z(0.7))
-        assert abs(_e(fixed, X_WO) - _e(both, X_WO, X_WB)) < 1e-12
-    assert _e(fixed, gm.make((0.1, 0.35, 0.01))) > 0.0 == _e(fixed, gm.make((0.6, 0.35, 0.01)))
+    X_WB = gm.make((0.0, 0.4, 0.0))
+    cb, hb = footprint_in_W(X_WB, *BASE_FOOTPRINT)
+    np.testing.assert_allclose(cb, [-0.041, 0.4])
+    np.testing.assert_allclose(hb, BASE_FOOTPRINT[1])
+    e = FootprintsApart(*footprint("lid"), cb, hb, PLACE_CLEARANCE)
+    table = np.eye(4)
+    assert _e(e, gm.make((0.1, 0.4, 0.01)), table) > 0.0 == _e(e, gm.make((0.4, 0.4, 0.01)), table)
+    _, h90 = footprint_in_W(gm.make((0.0, 0.0, 0.0), gm.rot_z(np.pi / 2)), *BASE_FOOTPRINT)
+    np.testing.assert_allclose(h90, BASE_FOOTPRINT[1][::-1], atol=1e-12)

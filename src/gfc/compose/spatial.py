@@ -196,9 +196,11 @@ class InRegion(_PoseEnergy):
     """The object's position inside an axis-aligned box [lo, hi] (world frame, metres):
     squared distance to the region, zero inside."""
 
+    row_params = ("lo", "hi")
+
     def __init__(self, lo: Sequence[float], hi: Sequence[float]) -> None:
         super().__init__()
-        self.lo, self.hi = lo, hi
+        self.lo, self.hi = tuple(map(float, lo)), tuple(map(float, hi))
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:
         ((p, _),) = poses
@@ -312,26 +314,6 @@ class FootprintsApart(_PoseEnergy):
             overlaps.append(ra + rb + margin - (d * n).sum(-1).abs())
         depth = torch.stack(overlaps, dim=-1).min(dim=-1).values.clamp_min(0.0)
         return (depth / POS_SCALE) ** 2
-
-
-class FootprintApartFrom(FootprintsApart):
-    """FootprintsApart against a fixed footprint (its frame's pose X_WF given, 4x4): e.g. an
-    arm's base link, which no node represents. Node: (A,)."""
-
-    n_nodes = 1
-
-    def __init__(self, centre_a: Sequence[float], half_a: Sequence[float],
-                 centre_b: Sequence[float], half_b: Sequence[float], margin: float,
-                 X_WF: object) -> None:
-        super().__init__(centre_a, half_a, centre_b, half_b, margin)
-        X = torch.as_tensor(X_WF, dtype=torch.float64)
-        self.p_F, self.R_F = X[:3, 3], X[:3, :3]
-
-    def energy_poses(self, poses: Poses) -> torch.Tensor:
-        ((pa, Ra),) = poses
-        n = pa.shape[0]
-        fixed = (self.p_F.to(pa.dtype).expand(n, 3), self.R_F.to(pa.dtype).expand(n, 3, 3))
-        return super().energy_poses([(pa, Ra), fixed])
 
 
 class RestsFlat(_PoseEnergy):
@@ -545,11 +527,11 @@ class GripperAbove(_PoseEnergy):
     def energy_poses(self, poses: Poses) -> torch.Tensor:
         (po, Ro), (pg, Rg) = poses
         dt = po.dtype
-        R = Ro @ Rg                                                      # R_WE (N, 3, 3)
-        p = po + _rotate(Ro, pg)                                         # p_WE (N, 3)
-        c = p[:, None, :] + torch.einsum("nij,kj->nki", R, self.box_c.to(dt))   # (N, K, 3)
-        reach = (R[:, 2, None, :].abs() * self.box_h.to(dt)).sum(-1)     # (N, K) half height
-        lowest = c[:, :, 2] - reach
+        up = Ro[:, 2, :]                                                 # world z in O (N, 3)
+        z_E = (up[:, None, :] @ Rg).squeeze(1)                           # row z of R_WE
+        z = po[:, 2] + (up * pg).sum(-1)                                 # height of E
+        centre = z[:, None] + z_E @ self.box_c.to(dt).T                  # (N, K) box centres
+        lowest = centre - z_E.abs() @ self.box_h.to(dt).T                # minus half heights
         height = _t(self.height, po)
         floor = (height[:, None] if height.ndim == 1 else height) + self.margin
         return (((floor - lowest).clamp_min(0.0) / POS_SCALE) ** 2).sum(-1)

@@ -22,7 +22,6 @@ import numpy as np
 from gfc import geometry as gm
 from gfc.compose.analytic import QuadraticEnergy
 from gfc.compose.spatial import (
-    FootprintApartFrom,
     FootprintsApart,
     GraspClear,
     GripperAbove,
@@ -544,12 +543,14 @@ class _Builder:
                                 (b.action, self.cur[other]), CW)
             # and of the arms' bases (Hammer Nail: 6 of 47 lid placements reached had the
             # lid's pre-place pose in the left arm's base link)
+            # (each base's footprint as a rectangle in the table's frame, so that these join
+            # the placements' other footprint terms in one batch)
             ca, ha = footprint(self.kinds[obj])
-            for arm in self.scene.arm_bases:
+            for arm, X_WB in self.scene.arm_bases.items():
+                cb, hb = footprint_in_W(X_WB, *BASE_FOOTPRINT)
                 self.add_energy(f"{obj} clear of the {arm} arm's base @{c.step}",
-                                FootprintApartFrom(ca, ha, BASE_FOOTPRINT[0], BASE_FOOTPRINT[1],
-                                                   PLACE_CLEARANCE, self.scene.arm_bases[arm]),
-                                (b.action,), CW)
+                                FootprintsApart(ca, ha, cb, hb, PLACE_CLEARANCE),
+                                (b.action, self.cur["table"]), CW)
             # set down on the table, not dropped onto it (the object's design bottom)
             z0 = -float(KINDS[self.kinds[obj]].aabb_O()[0][2])
             self.graph.spatial.append(SpatialFactor(
@@ -688,6 +689,17 @@ def footprint(kind: str) -> tuple[np.ndarray, np.ndarray]:
     """A kind's footprint: the centre and half extents of its xy bounds in its own frame."""
     lo, hi = KINDS[kind].aabb_O()
     return (lo[:2] + hi[:2]) / 2, (hi[:2] - lo[:2]) / 2
+
+
+def footprint_in_W(X_WF: np.ndarray, centre_F: tuple[float, float],
+                   half_F: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """A footprint given in frame F (centre, half extents) as an axis-aligned rectangle in W:
+    the bounds of its turned corners (exact for a frame without yaw, else larger)."""
+    corners = np.array([[centre_F[0] + sx * half_F[0], centre_F[1] + sy * half_F[1]]
+                        for sx in (-1, 1) for sy in (-1, 1)])
+    W = corners @ X_WF[:2, :2].T + X_WF[:2, 3]
+    lo, hi = W.min(0), W.max(0)
+    return (lo + hi) / 2, (hi - lo) / 2
 
 
 def footprints_apart(kind_a: str, kind_b: str, margin: float) -> FootprintsApart:
