@@ -542,9 +542,9 @@ class _Builder:
                                 footprints_apart(self.kinds[obj], kind, PLACE_CLEARANCE),
                                 (b.action, self.cur[other]), CW)
             # and of the arms' bases (Hammer Nail: 6 of 47 lid placements reached had the
-            # lid's pre-place pose in the left arm's base link)
-            # (each base's footprint as a rectangle in the table's frame, so that these join
-            # the placements' other footprint terms in one batch)
+            # lid's pre-place pose in the left arm's base link), each base's footprint a
+            # rectangle in the table's frame, so that these join the other footprint terms
+            # in one batch
             ca, ha = footprint(self.kinds[obj])
             for arm, X_WB in self.scene.arm_bases.items():
                 cb, hb = footprint_in_W(X_WB, *BASE_FOOTPRINT)
