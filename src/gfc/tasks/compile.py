@@ -394,13 +394,17 @@ class _Builder:
                 GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), GRIPPER_MARGIN),
                 CONSTRAINT_WEIGHT))
 
+    def shoulder_W(self, arm: str) -> np.ndarray:
+        """The arm's shoulder (SHOULDER_B) in W: the centre of its reach."""
+        X_WB = self.scene.arm_bases[arm]
+        return X_WB[:3, :3] @ np.asarray(SHOULDER_B) + X_WB[:3, 3]
+
     def within_reach(self, step: int, produced: dict[str, str]) -> None:
         """Every gripper pose a step produces lies within the arm's reach (its wrist within
         REACH of its shoulder)."""
         for key, node in produced.items():
             if key.startswith("ee("):
-                X_WB = self.scene.arm_bases[key[3:-1]]
-                centre = X_WB[:3, :3] @ np.asarray(SHOULDER_B) + X_WB[:3, 3]
+                centre = self.shoulder_W(key[3:-1])
                 self.graph.spatial.append(SpatialFactor(
                     f"{key} within reach @{step}", (node,),
                     WithinReach(centre, REACH, WRIST_E, REACH_INNER), CONSTRAINT_WEIGHT))
@@ -446,8 +450,7 @@ class _Builder:
             # a grasp from above at the edge of the reach has its pre-grasp beyond it
             from gfc.skills.motion import APPROACH
 
-            X_WB = self.scene.arm_bases[c.arm]
-            centre = X_WB[:3, :3] @ np.asarray(SHOULDER_B) + X_WB[:3, 3]
+            centre = self.shoulder_W(c.arm)
             self.graph.spatial.append(SpatialFactor(
                 f"pre-grasp ({c.arm}) within reach @{c.step}", (b.nodes["effect_ee"],),
                 WithinReach(centre, REACH, (0.0, 0.0, WRIST_E[2] - APPROACH), REACH_INNER),
