@@ -27,15 +27,21 @@ from gfc.data.episodes import ChunkResult, chunk_seed, run_chunk
 from gfc.data.models import ModelKey, model_by_name
 from gfc.data.store import ModelStore
 
-#: successes per model (the issue asks >= 100 Pick, >= 300 Move)
-DEFAULT_TARGETS = {"pick": 100, "move": 300, "place": 60, "push": 60, "pull": 60,
+#: successes per model (at least 100 per Pick and 300 per Move). Move models trained on 150-160
+#: sampled poses out of reach: 14% of move_lid's samples had the wrist beyond 0.80 m, against
+#: 9% for move_nail's 310
+DEFAULT_TARGETS = {"pick": 100, "move": 400, "place": 60, "push": 60, "pull": 60,
                    "regrasp": 150}
 #: models collected beyond their skill's default: denser data where the shipped model's own
 #: samples failed most (a mug's rim is a ring of grasps; the pot's two handles and rim; a
 #: Push / Pull's hook position must follow the cube's to within 1-2 cm)
 MODEL_TARGETS = {"pick_hammer": 500, "pick_pot": 500, "pick_mug_pink": 400,
                  "pick_mug_green": 400, "push_cube": 400, "pull_cube": 400,
-                 "regrasp_cube": 200, "pick_nail": 200}
+                 "regrasp_cube": 200, "pick_nail": 200,
+                 # Place models whose own samples succeeded least (0.50-0.70) on 50-56
+                 # (the hammer into its box, trained on 123, fell from 0.72 to 0.52)
+                 "place_nail_table": 120, "place_pot_table": 120, "place_cube_box": 120,
+                 "place_mug_pink_table": 120, "place_hammer_table": 120}
 #: proposals per chunk (a chunk builds one World, ~0.65 s, and runs these in it)
 ATTEMPTS = {"pick": 30, "move": 30, "place": 12, "push": 16, "pull": 16, "regrasp": 16}
 MAX_CHUNKS = 400
