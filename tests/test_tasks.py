@@ -179,8 +179,10 @@ def test_polish_makes_rigid_constraints_exact() -> None:
         xf = ComposedField(layout).full(x, 0.0)
         return {t.name: t.energy.energy(xf[:, t.idx]).numpy() for t in layout.spatial}
 
+    from gfc.eval.planner import CONSTRAINT_TOL, CONSTRAINT_WEIGHT, POLISH_READS, POLISH_STEPS
+
     before = energies(res.samples)
-    polished = polish(layout, res.samples)
+    polished = polish(layout, res.samples, steps=POLISH_STEPS)
     after = energies(polished)
     rigid = [n for n in after if n.startswith(("rigid carry", "held", "same pot"))]
     assert rigid
@@ -188,8 +190,6 @@ def test_polish_makes_rigid_constraints_exact() -> None:
         assert after[n].max() < 1e-6 < before[n].max(), n
     # as the planner projects (every constraint at one weight), the fingers end out of the
     # pot's walls and on it, within the planner's tolerance, in all but at most one candidate
-    from gfc.eval.planner import CONSTRAINT_TOL, CONSTRAINT_WEIGHT, POLISH_READS, POLISH_STEPS
-
     planned = energies(polish(layout, res.samples, steps=POLISH_STEPS,
                               min_weight=CONSTRAINT_WEIGHT, equal=True, goals=True,
                               reads=POLISH_READS))
