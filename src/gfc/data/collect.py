@@ -27,9 +27,9 @@ from gfc.data.episodes import ChunkResult, chunk_seed, run_chunk
 from gfc.data.models import ModelKey, model_by_name
 from gfc.data.store import ModelStore
 
-#: successes per model (at least 100 per Pick and 300 per Move). Move models trained on 150-160
-#: sampled poses out of reach: 14% of move_lid's samples had the wrist beyond 0.80 m, against
-#: 9% for move_nail's 310
+#: successes per model (at least 100 per Pick and 300 per Move). Data alone did not keep a Move
+#: model's samples in reach: 14% of move_lid's put the wrist beyond 0.80 m with GFC-XS on 165
+#: and on 417 successes alike; GFC-S on 417 gave 9% (1% of the collected poses lie there)
 DEFAULT_TARGETS = {"pick": 100, "move": 400, "place": 60, "push": 60, "pull": 60,
                    "regrasp": 150}
 #: models collected beyond their skill's default: denser data where the shipped model's own
