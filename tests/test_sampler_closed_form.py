@@ -63,6 +63,21 @@ def test_mcmc_samples_the_compensated_law(structure: str) -> None:
     assert cov_err_u > 2 * cov_err
 
 
+def test_mcmc_correctors_below_a_level_keep_the_law_and_skip_the_levels_above() -> None:
+    """Corrector steps at the low levels only: the same law at σ_min, fewer evaluations."""
+    graph = load_graph(STRUCTURES["chain2"]())
+    names, mean, cov = gaussian_target(graph)
+    opts = {"corrector_steps": 5, "final_steps": 400}
+    full = sample_plan(graph, 4000, sampler="mcmc", seed=0, **opts)
+    low = sample_plan(graph, 4000, sampler="mcmc", seed=0, corrector_below=0.1, **opts)
+    mean_err, cov_err = law_errors(stacked(low.samples, names), mean, cov)
+    assert mean_err < 0.1 and cov_err < 0.12
+    sig = DEFAULT_SCHEDULE.sigmas(50)
+    skipped = int((sig[:-1] > 0.1).sum())           # levels that take no corrector steps
+    # each skipped level saves its corrector steps and its power iteration (2 + 1 calls)
+    assert full.evaluations - low.evaluations == skipped * (5 + 3)
+
+
 @pytest.mark.parametrize("structure", sorted(STRUCTURES))
 def test_ode_is_finite_and_near_the_mean(structure: str) -> None:
     graph = load_graph(STRUCTURES[structure]())

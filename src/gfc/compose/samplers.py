@@ -11,6 +11,8 @@ score ∇log p_σ at x (N, F); ``x`` starts as N(0, σ_max² I); ``sigmas`` decr
   of them at σ_min. The composed field is not a gradient (compensation halves only some rows),
   so no Metropolis test is possible; the step is set from the field's own stiffness (a power
   iteration on its Jacobian), not from σ, so the last level samples the composed law at σ_min.
+  ``corrector_below`` limits the corrector steps to the low levels, where a model's samples
+  have to settle onto what they are conditioned on (the observed nodes, the other factors).
 """
 
 from __future__ import annotations
@@ -83,12 +85,13 @@ def sample_mcmc(field: Field, x: torch.Tensor, sigmas: torch.Tensor, *,
                 progress: Callable[[], None] | None = None, corrector_steps: int = 1,
                 final_steps: int | None = None, step_scale: float = 0.1,
                 relax_times: float = 4.0, min_final_steps: int = 100,
-                max_final_steps: int = 3000, power_iters: int = 2, final_power_iters: int = 30
-                ) -> torch.Tensor:
+                max_final_steps: int = 3000, power_iters: int = 2, final_power_iters: int = 30,
+                corrector_below: float | None = None) -> torch.Tensor:
     """Annealed predictor-corrector sampling; Langevin step η = step_scale / λ_max per candidate.
 
     ``final_steps=None`` sizes the last level from the field itself: ``relax_times`` times the
     slowest relaxation time 1/(η λ_min), clipped to [min_final_steps, max_final_steps].
+    ``corrector_below``: the levels above this σ take no corrector steps (the predictor only).
     """
     s = sigmas.tolist()
     v = _randn_like(x, generator)
@@ -97,6 +100,10 @@ def sample_mcmc(field: Field, x: torch.Tensor, sigmas: torch.Tensor, *,
             dvar = s[i - 1] ** 2 - sig**2
             x = x + dvar * field(x, s[i - 1]) + dvar**0.5 * _randn_like(x, generator)
         last = i == len(s) - 1
+        if not last and corrector_below is not None and sig > corrector_below:
+            if progress:
+                progress()
+            continue
         lam, v = stiffness(field, x, sig, v, final_power_iters if last else power_iters)
         eta = (step_scale / lam).unsqueeze(-1)           # (N, 1)
         steps = corrector_steps

@@ -8,6 +8,7 @@ import time
 from typing import Any
 
 from gfc.errors import GFCError
+from gfc.eval.cli import sampler_option_args, sampler_options
 
 DATA_DIR = "out/data"
 
@@ -51,9 +52,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--models", nargs="*")
     p.add_argument("--sampler", default="sde", choices=("ode", "sde", "mcmc"))
     p.add_argument("--steps", type=int, default=50)
-    p.add_argument("--final-steps", type=int, help="mcmc: Langevin steps at the last level")
-    p.add_argument("--corrector-steps", type=int,
-                   help="mcmc: Langevin steps at every other level (default 1)")
+    sampler_option_args(p)
     p.set_defaults(func=run_eval)
 
 
@@ -130,20 +129,6 @@ def run_skills(args: argparse.Namespace) -> int:
     return 0
 
 
-def mcmc_options(args: argparse.Namespace) -> dict[str, int]:
-    """The mcmc sampler's Langevin step counts given on the command line, checked."""
-    opts = {k: v for k in ("final_steps", "corrector_steps")
-            if (v := getattr(args, k, None)) is not None}
-    for k, v in opts.items():
-        flag = "--" + k.replace("_", "-")
-        if args.sampler != "mcmc":
-            raise GFCError(f"{flag} sets the Langevin steps of the mcmc sampler; "
-                           f"the {args.sampler} sampler has none")
-        if v < 0:
-            raise GFCError(f"{flag} must be >= 0, got {v}")
-    return opts
-
-
 def run_eval(args: argparse.Namespace) -> int:
     from gfc.data.evaluate import eval_skills
     from gfc.data.library import load_library
@@ -154,7 +139,7 @@ def run_eval(args: argparse.Namespace) -> int:
         bad = [m for m in args.models if m not in known]
         if bad:
             raise GFCError(f"unknown models {bad}; see `gfc skills`")
-    opts = mcmc_options(args)
+    opts = sampler_options(args)
     rep = eval_skills(lib, args.trials, args.seed, args.out, models=args.models,
                       sampler=args.sampler, steps=args.steps, options=opts)
     print(f"{'model':28s} {'trials':>6s} {'success':>8s} {'t1':>4s} {'t2':>4s} {'t3':>4s}")

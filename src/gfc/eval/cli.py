@@ -47,6 +47,31 @@ def _planning_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--top", type=int, default=5)
     p.add_argument("--sampler", choices=sorted(SAMPLERS), default="sde")
     p.add_argument("--steps", type=int, default=50)
+    sampler_option_args(p)
+
+
+def sampler_option_args(p: argparse.ArgumentParser) -> None:
+    """The mcmc sampler's settings (``gfc plan``, ``gfc eval`` and ``gfc eval-skills``)."""
+    p.add_argument("--corrector-steps", type=int, default=None,
+                   help="mcmc: Langevin corrector steps at each level (default 1)")
+    p.add_argument("--final-steps", type=int, default=None,
+                   help="mcmc: Langevin steps at the last level (default: sized from the field)")
+    p.add_argument("--corrector-below", type=float, default=None, metavar="SIGMA",
+                   help="mcmc: corrector steps only at the levels with sigma <= SIGMA")
+
+
+def sampler_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The mcmc settings given on the command line, checked: the other samplers have none."""
+    opts = {k: v for k in ("corrector_steps", "final_steps", "corrector_below")
+            if (v := getattr(args, k, None)) is not None}
+    for k, v in opts.items():
+        flag = "--" + k.replace("_", "-")
+        if args.sampler != "mcmc":
+            raise GFCError(f"{flag} is a setting of the mcmc sampler; the {args.sampler} "
+                           "sampler has none")
+        if v < 0:
+            raise GFCError(f"{flag} must be >= 0, got {v}")
+    return opts
 
 
 def cmd_tasks(args: argparse.Namespace) -> int:
@@ -84,7 +109,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     task = load_task(task_path(args.task))
     scene = make_task_scene(task.scene, args.seed)
     planner = GFCPlanner(load_library(), candidates=args.candidates, steps=args.steps,
-                         sampler=args.sampler)
+                         sampler=args.sampler, **sampler_options(args))
     planner.plan(task, scene, args.seed)          # warm-up: first-call overheads
     plan = planner.plan(task, scene, args.seed)
     print(f"{task.name}: {task.horizon} skills, {len(plan.compiled.graph.nodes)} nodes, "
@@ -153,7 +178,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.trials < 1:
         raise GFCError("--trials must be >= 1")
     cfg = TrialConfig(args.task, args.planner, args.candidates, args.top, args.sampler,
-                      args.steps)
+                      args.steps, sampler_options(args))
     summary = evaluate(cfg, trials=args.trials, seed=args.seed, out=args.out,
                        workers=args.workers)
     print(format_table(summary))

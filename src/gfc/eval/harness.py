@@ -12,7 +12,7 @@ import json
 import multiprocessing as mp
 import os
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -37,9 +37,14 @@ class TrialConfig:
     top: int = 5
     sampler: str = "sde"
     steps: int = 50
+    #: the sampler's own settings (mcmc: corrector_steps, final_steps, corrector_below)
+    options: dict[str, Any] = field(default_factory=dict)
 
     def key(self) -> dict[str, Any]:
-        return asdict(self)
+        d = asdict(self)
+        if not d["options"]:       # trials recorded before the field existed still match
+            del d["options"]
+        return d
 
 
 def make_planner(cfg: TrialConfig) -> Planner:
@@ -49,7 +54,7 @@ def make_planner(cfg: TrialConfig) -> Planner:
         from gfc.eval.planner import GFCPlanner
 
         return GFCPlanner(load_library(), candidates=cfg.candidates, steps=cfg.steps,
-                          sampler=cfg.sampler)
+                          sampler=cfg.sampler, **cfg.options)
     raise GFCError(f"unknown planner {cfg.planner!r} (available: gfc)")
 
 
@@ -122,7 +127,7 @@ def summarise(task: TaskSpec, cfg: TrialConfig, trials: list[dict[str, Any]]) ->
         "task": cfg.task, "planner": cfg.planner, "trials": n,
         "horizon": task.horizon,
         "candidates": cfg.candidates, "top": cfg.top, "sampler": cfg.sampler,
-        "steps_per_sample": cfg.steps,
+        "sampler_options": cfg.options, "steps_per_sample": cfg.steps,
         "success_top1": sum(t["success_top1"] for t in trials) / max(n, 1),
         "success_topk": sum(t["success_topk"] for t in trials) / max(n, 1),
         "plan_seconds_median": float(np.median([t["plan_seconds"] for t in trials])) if n else 0,
