@@ -8,10 +8,11 @@ values and its action (and effects) sampled by the GFC sampler on a one-factor g
 action is executed in the simulator and its outcome recorded. Trials whose setup fails are
 counted apart (``setup_failed``) and not as trials of the model.
 
-ReGrasp's model sees the giving gripper (pre node ``other_ee``); as the planner does, the first
-of ``REGRASP_CANDIDATES`` candidates whose gripper boxes are clear of the giving gripper's
-(:func:`gfc.skills.regrasp.grippers_clear`, no simulator call) is executed, the first candidate
-if none is.
+ReGrasp's model sees the giving gripper (pre node ``other_ee``); as the planner's factors do,
+the first of ``REGRASP_CANDIDATES`` candidates whose gripper boxes are clear of the giving
+gripper's (:func:`gfc.skills.regrasp.grippers_clear`) and whose wrist the receiver reaches
+(:func:`gfc.tasks.compile.wrist_within_reach`) is executed (no simulator call; see
+:func:`choose_regrasp`).
 """
 
 from __future__ import annotations
@@ -95,6 +96,20 @@ def condition_and_sample(model: Any, entry: LibraryEntry, observed: dict[str, Ar
     return {k: np.asarray(v) for k, v in res.samples.items()}
 
 
+def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndarray) -> int:
+    """The candidate grasp a hand-over executes, by geometry alone (as the planner's factors
+    judge it): the first whose open gripper keeps clear of the giver's and whose wrist the
+    receiver reaches, else the first clear one, else the first."""
+    from gfc.skills.regrasp import grippers_clear
+    from gfc.tasks.compile import wrist_within_reach
+
+    X_BW = gm.inverse(X_WB)
+    clear = [i for i in range(len(actions))
+             if grippers_clear(X_WO @ gm.vec9_to_pose(actions[i]), X_WE_giver)]
+    reach = [i for i in clear if wrist_within_reach(X_BW @ X_WO @ gm.vec9_to_pose(actions[i]))]
+    return (reach or clear or [0])[0]
+
+
 def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: int, *,
                    sampler: str = "sde", steps: int = 50,
                    options: dict[str, Any] | None = None, bar: tqdm | None = None) -> ModelResult:
@@ -158,14 +173,8 @@ def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: in
             a = smp["action"]
             pick_i = 0
             if key.skill == "regrasp":
-                from gfc.skills.regrasp import grippers_clear
-
-                X_WO = w.object_pose(obj)
-                X_WE_giver = w.ee_pose(w.other(arm))
-                for i in range(n):
-                    if grippers_clear(X_WO @ gm.vec9_to_pose(a[i]), X_WE_giver):
-                        pick_i = i
-                        break
+                pick_i = choose_regrasp(w.X_WB[arm], w.object_pose(obj),
+                                        w.ee_pose(w.other(arm)), a)
             act = a[pick_i]
             if key.skill == "pick":
                 o = Pick.execute(w, arm, obj, gm.vec9_to_pose(act))

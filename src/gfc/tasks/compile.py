@@ -102,6 +102,17 @@ REACH = 0.80
 #: 0.244 m of the shoulder in 0.5% of them (0.155 m at least); a pre-grasp planned with its
 #: wrist 0.125 m from the shoulder had no IK
 REACH_INNER = 0.24
+
+
+def wrist_within_reach(X_BE: np.ndarray) -> bool:
+    """Whether a gripper pose in its arm's base frame keeps the wrist between REACH_INNER and
+    REACH of the shoulder: the test the planner's WithinReach factors pose, on one pose."""
+    X_BE = np.asarray(X_BE, dtype=float)
+    wrist = X_BE[:3, :3] @ np.asarray(WRIST_E) + X_BE[:3, 3]
+    d = float(np.linalg.norm(wrist - np.asarray(SHOULDER_B)))
+    return REACH_INNER <= d <= REACH
+
+
 POUR_HEIGHT = 0.13        # m from the target mug's opening up to the source's, at Pour
 POUR_BESIDE = (0.03, 0.065)  # m from the target's axis to the source's opening, at Pour
 
