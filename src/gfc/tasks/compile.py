@@ -113,6 +113,11 @@ def wrist_within_reach(X_BE: np.ndarray) -> bool:
     return REACH_INNER <= d <= REACH
 
 
+#: m between the two wrists (WRIST_E) when both arms moved in one step, not on one object.
+#: Pour Cup's carries (12 trials, top 5 executed): the right move pose's IK collided with the
+#: left arm (links 5-6) in every candidate with its wrists 0.19-0.24 m apart (both grippers
+#: pointing down side by side); those that passed had them 0.32 m apart or more
+WRISTS_APART = 0.30
 POUR_HEIGHT = 0.13        # m from the target mug's opening up to the source's, at Pour
 POUR_BESIDE = (0.03, 0.065)  # m from the target's axis to the source's opening, at Pour
 
@@ -404,6 +409,12 @@ class _Builder:
                 f"grippers clear @{step}", (self.cur["ee(left)"], self.cur["ee(right)"]),
                 GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), GRIPPER_MARGIN),
                 CONSTRAINT_WEIGHT))
+            # and their wrists apart: the hands clear of each other still let the forearms
+            # behind them collide when both point down side by side
+            self.graph.spatial.append(SpatialFactor(
+                f"wrists apart @{step}", (self.cur["ee(left)"], self.cur["ee(right)"]),
+                MinDistance(WRISTS_APART, planar=False, point_a=WRIST_E, point_b=WRIST_E),
+                APART_WEIGHT))
 
     def shoulder_W(self, arm: str) -> np.ndarray:
         """The arm's shoulder (SHOULDER_B) in W: the centre of its reach."""
