@@ -114,9 +114,10 @@ def wrist_within_reach(X_BE: np.ndarray) -> bool:
 
 
 #: m between the two wrists (WRIST_E) when both arms moved in one step, not on one object.
-#: Pour Cup's carries (12 trials, top 5 executed): the right move pose's IK collided with the
-#: left arm (links 5-6) in every candidate with its wrists 0.19-0.24 m apart (both grippers
-#: pointing down side by side); those that passed had them 0.32 m apart or more
+#: Pour Cup (10 trials, the top 5 executed, 25 carries after successful picks): none of the
+#: 12 carries with the wrists 0.19-0.25 m apart (both grippers pointing down side by side)
+#: poured, 8 failing at the carry (mostly the IK colliding with the other arm) and 4 at the
+#: tilt; the 4 that poured had them 0.35-0.39 m apart
 WRISTS_APART = 0.30
 POUR_HEIGHT = 0.13        # m from the target mug's opening up to the source's, at Pour
 POUR_BESIDE = (0.03, 0.065)  # m from the target's axis to the source's opening, at Pour
