@@ -415,7 +415,7 @@ class _Builder:
             self.graph.spatial.append(SpatialFactor(
                 f"wrists apart @{step}", (self.cur["ee(left)"], self.cur["ee(right)"]),
                 MinDistance(WRISTS_APART, planar=False, point_a=WRIST_E, point_b=WRIST_E),
-                APART_WEIGHT))
+                CONSTRAINT_WEIGHT))
 
     def shoulder_W(self, arm: str) -> np.ndarray:
         """The arm's shoulder (SHOULDER_B) in W: the centre of its reach."""
