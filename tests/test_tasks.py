@@ -8,7 +8,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-import torch
 
 from gfc import geometry as gm
 from gfc.compose import sample_plan
@@ -74,31 +73,6 @@ def test_pot_carry_is_rigid_and_parallel() -> None:
     g = compile_task(task, make_task_scene("pot_reorient", 0), StubLibrary()).graph
     assert any(f.name.startswith("rigid carry pot") and len(f.nodes) == 4 for f in g.spatial)
     assert len(task.steps[0]) == 2 and len(task.steps[1]) == 2
-
-
-def test_parallel_carries_of_two_objects_keep_the_wrists_apart() -> None:
-    """Pour Cup's two picks and two carries get a wrists-apart factor; Pot Reorientation's
-    steps, where both hands hold one object, do not (its grasps are tied rigidly instead)."""
-    from gfc.compose.spatial import MinDistance
-    from gfc.tasks.compile import WRIST_E, WRISTS_APART
-
-    task = load_task(task_path("pour_cup"))
-    g = compile_task(task, make_task_scene("pour_cup", 0), StubLibrary()).graph
-    apart = {f.name: f for f in g.spatial if f.name.startswith("wrists apart")}
-    assert set(apart) == {"wrists apart @1", "wrists apart @2"}
-    f = apart["wrists apart @2"]
-    assert isinstance(f.energy, MinDistance)
-    # the energy is zero at the distance and grows as the wrists come closer
-    X_a = gm.make((0.5, -0.1, 0.3), gm.rot_x(np.pi))           # pointing down: wrist above
-    poses = [X_a @ gm.make((0.0, -d, 0.0)) for d in (WRISTS_APART + 0.01, 0.2, 0.1)]
-    x = torch.as_tensor(np.stack([np.concatenate([gm.pose_to_vec9(X_a), gm.pose_to_vec9(X)])
-                                  for X in poses]), dtype=torch.float32)
-    e = f.energy.energy(x).numpy()
-    assert e[0] == 0.0 < e[1] < e[2]
-    np.testing.assert_allclose(np.asarray(WRIST_E), (0.0, 0.0, -0.21))
-    pot = compile_task(load_task(task_path("pot_reorient")), make_task_scene("pot_reorient", 0),
-                       StubLibrary()).graph
-    assert not [f for f in pot.spatial if f.name.startswith("wrists apart")]
 
 
 def write(tmp_path: Path, text: str) -> Path:

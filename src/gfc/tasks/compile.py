@@ -113,12 +113,6 @@ def wrist_within_reach(X_BE: np.ndarray) -> bool:
     return REACH_INNER <= d <= REACH
 
 
-#: m between the two wrists (WRIST_E) when both arms moved in one step, not on one object.
-#: Pour Cup (10 trials, the top 5 executed, 25 carries after successful picks): none of the
-#: 12 carries with the wrists 0.19-0.25 m apart (both grippers pointing down side by side)
-#: poured, 8 failing at the carry (mostly the IK colliding with the other arm) and 4 at the
-#: tilt; the 4 that poured had them 0.35-0.39 m apart
-WRISTS_APART = 0.30
 POUR_HEIGHT = 0.13        # m from the target mug's opening up to the source's, at Pour
 POUR_BESIDE = (0.03, 0.065)  # m from the target's axis to the source's opening, at Pour
 
@@ -409,12 +403,6 @@ class _Builder:
             self.graph.spatial.append(SpatialFactor(
                 f"grippers clear @{step}", (self.cur["ee(left)"], self.cur["ee(right)"]),
                 GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), GRIPPER_MARGIN),
-                CONSTRAINT_WEIGHT))
-            # and their wrists apart: the hands clear of each other still let the forearms
-            # behind them collide when both point down side by side
-            self.graph.spatial.append(SpatialFactor(
-                f"wrists apart @{step}", (self.cur["ee(left)"], self.cur["ee(right)"]),
-                MinDistance(WRISTS_APART, planar=False, point_a=WRIST_E, point_b=WRIST_E),
                 CONSTRAINT_WEIGHT))
 
     def shoulder_W(self, arm: str) -> np.ndarray:
