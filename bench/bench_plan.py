@@ -19,6 +19,12 @@ from gfc.tasks import task_names, task_path
 from gfc.tasks.compile import compile_task
 from gfc.tasks.spec import load_task
 
+#: (column, sampler, options); mcmc-low: 10 corrector steps at each level with σ <= 0.3 and
+#: 50 at σ_min, the setting of the README's `eval-skills --sampler mcmc` figures
+SETTINGS = (("ode", "ode", {}), ("sde", "sde", {}), ("mcmc", "mcmc", {"final_steps": 200}),
+            ("mcmc-low", "mcmc", {"corrector_steps": 10, "final_steps": 50,
+                                  "corrector_below": 0.3}))
+
 
 def main() -> None:
     ap = argparse.ArgumentParser()
@@ -31,7 +37,7 @@ def main() -> None:
     print(f"{args.candidates} candidates, 50 steps, {args.threads} thread(s); median of "
           f"{args.repeats} (sampler wall time, models loaded, graph compiled)")
     print(f"{'task':16s} {'skills':>6s} {'models':>6s} {'free dims':>9s} "
-          f"{'ode s':>7s} {'sde s':>7s} {'mcmc(200) s':>11s}")
+          f"{'ode s':>7s} {'sde s':>7s} {'mcmc(200) s':>11s} {'mcmc-low s':>10s}")
     for name in task_names():
         task = load_task(task_path(name))
         try:
@@ -41,13 +47,14 @@ def main() -> None:
             continue
         layout = ct.graph.compile()
         times = {}
-        for sampler, opts in (("ode", {}), ("sde", {}), ("mcmc", {"final_steps": 200})):
+        for label, sampler, opts in SETTINGS:
             sample_plan(layout, args.candidates, sampler=sampler, seed=0, **opts)   # warm-up
             ts = [sample_plan(layout, args.candidates, sampler=sampler, seed=r, **opts).seconds
                   for r in range(args.repeats)]
-            times[sampler] = statistics.median(ts)
+            times[label] = statistics.median(ts)
         print(f"{name:16s} {task.horizon:6d} {len(layout.groups):6d} {layout.free_dim:9d} "
-              f"{times['ode']:7.3f} {times['sde']:7.3f} {times['mcmc']:11.3f}")
+              f"{times['ode']:7.3f} {times['sde']:7.3f} {times['mcmc']:11.3f} "
+              f"{times['mcmc-low']:10.3f}")
 
 
 if __name__ == "__main__":
