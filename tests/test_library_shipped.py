@@ -61,6 +61,21 @@ def test_gfc_collect_unknown_skill_is_one_line(capsys):
     assert "unknown skill" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("args", [
+    ["eval-skills", "--sampler", "sde", "--final-steps", "5"],
+    ["eval", "pour_cup", "--trials", "1", "--corrector-below", "0.3"],
+    ["plan", "pour_cup", "--sampler", "mcmc", "--corrector-steps", "-1"],
+])
+def test_mcmc_settings_are_checked_before_anything_runs(args, tmp_path: Path, capsys):
+    """The Langevin settings belong to the mcmc sampler (and are counts >= 0): a clear
+    one-line error, and nothing written."""
+    assert main([*args, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert ("mcmc sampler" in err) or (">= 0" in err), err
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.slow
 def test_eval_skills_writes_skills_json(tmp_path: Path):
     assert main(["eval-skills", "--trials", "2", "--models", "pick_cube", "move_cube",
