@@ -686,12 +686,13 @@ def pour_aligned(kind_dst: str, kind_src: str) -> PointOffset:
 #: the space between the open fingers in E (inside GRIPPER_BOXES_E's finger boxes), and how
 #: far some part of the grasped object reaches into it at least (the separating-axis depth).
 #: The grasps that held their object through a collected Move (403-420 per kind) have it
-#: 17-18 mm or more in 99% of them (median 20-26 mm); the mugs' thin handles 8 mm (5%: 14 mm).
-#: At 10 mm for every kind, Hammer Place's projection met a hand-over grasp's hand-above-the-box
-#: condition by sliding it 4 cm up off the handle (7-9 mm deep), and it closed on nothing
+#: 17-18 mm or more in 99% of them (median 20-26 mm); the mugs' thin handles 8 mm (5%: 14 mm),
+#: and they keep the 10 mm all kinds had before. At 10 mm, Hammer Place's projection met a
+#: hand-over grasp's hand-above-the-box condition by sliding it 4 cm up the hammer, off the
+#: handle (7-9 mm deep), and it closed on nothing
 FINGER_GAP_E = ((0.0, 0.0, -0.0195), (0.0145, 0.036, 0.0305))
 GRASP_HOLD_DEPTH = 0.015
-GRASP_HOLD_DEPTH_KIND = {"mug_pink": 0.008, "mug_green": 0.008}
+GRASP_HOLD_DEPTH_KIND = {"mug_pink": 0.010, "mug_green": 0.010}
 
 
 def grasp_clear(kind: str) -> GraspClear:
