@@ -293,3 +293,52 @@ def test_placements_keep_clear_of_the_arm_bases() -> None:
     assert _e(e, gm.make((0.1, 0.4, 0.01)), table) > 0.0 == _e(e, gm.make((0.4, 0.4, 0.01)), table)
     _, h90 = footprint_in_W(gm.make((0.0, 0.0, 0.0), gm.rot_z(np.pi / 2)), *BASE_FOOTPRINT)
     np.testing.assert_allclose(h90, BASE_FOOTPRINT[1][::-1], atol=1e-12)
+
+
+def test_wrist_within_reach_is_the_shell_around_the_shoulder() -> None:
+    from gfc.tasks.compile import REACH, REACH_INNER, SHOULDER_B, WRIST_E, wrist_within_reach
+
+    down = gm.rot_x(np.pi)                        # E's z down: the wrist 0.21 m above E
+    shoulder = np.asarray(SHOULDER_B)
+    for d, inside in ((REACH_INNER - 0.02, False), (0.5, True), (REACH - 0.01, True),
+                      (REACH + 0.01, False)):
+        wrist = shoulder + np.array([d, 0.0, 0.0])
+        X_BE = gm.make(wrist - down @ np.asarray(WRIST_E), down)
+        assert wrist_within_reach(X_BE) is inside, d
+
+
+def test_hand_over_candidate_is_clear_and_reachable_first() -> None:
+    """eval-skills' hand-over choice: clear of the giver and reached, else clear, else the
+    first candidate."""
+    from gfc.data.evaluate import choose_regrasp
+
+    X_WB = gm.make((0.0, -0.6, 0.0))              # the receiver's base
+    X_WO = gm.make((0.45, -0.1, 0.3))             # the object at the hand-over
+    X_WE_giver = X_WO @ gm.make((0.0, 0.0, -0.05))
+    facing = gm.make((0.0, 0.0, 0.07), gm.rot_x(np.pi))   # 12 cm from the giver, facing it
+    on_giver = gm.make((0.0, 0.0, -0.04))                 # inside the giver's hand
+    far = gm.make((0.0, 0.0, 0.9), gm.rot_x(np.pi))       # clear, but out of reach
+    acts = np.stack([gm.pose_to_vec9(X) for X in (on_giver, far, facing)])
+    assert choose_regrasp(X_WB, X_WO, X_WE_giver, acts) == 2
+    assert choose_regrasp(X_WB, X_WO, X_WE_giver, acts[:2]) == 1
+    assert choose_regrasp(X_WB, X_WO, X_WE_giver, acts[:1]) == 0
+
+
+def test_grasp_off_the_hammer_handle_violates_the_hold() -> None:
+    """A top grasp at the handle's centre holds. One whose finger gap reaches 8 mm into the
+    handle (as the hand-over grasps did that Hammer Place's projection had slid up the
+    hammer, 7-9 mm) met the 10 mm hold within the planner's tolerance; the 15 mm hold is
+    violated beyond it."""
+    from gfc.eval.planner import CONSTRAINT_TOL
+    from gfc.tasks.compile import FINGER_GAP_E, GRASP_HOLD_DEPTH, grasp_clear
+
+    holding = grasp_clear("hammer")
+    assert holding.hold_depth == GRASP_HOLD_DEPTH == 0.015
+    down = gm.rot_x(np.pi)               # top-down, the fingers closing across the handle
+    assert _e(holding, gm.make((-0.1, 0.0, 0.0), down)) == 0.0
+    tip = FINGER_GAP_E[0][2] + FINGER_GAP_E[1][2]           # the gap's end beyond E (z_E)
+    shallow = gm.make((-0.1, 0.0, 0.015 + tip - 0.008), down)  # the handle 8 mm into the gap
+    holding.hold_depth = 0.010
+    assert _e(holding, shallow) < CONSTRAINT_TOL
+    holding.hold_depth = GRASP_HOLD_DEPTH
+    assert _e(holding, shallow) > CONSTRAINT_TOL
