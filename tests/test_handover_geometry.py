@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from gfc import geometry as gm
 from gfc.sim import predicates as pr
@@ -342,3 +343,30 @@ def test_grasp_off_the_hammer_handle_violates_the_hold() -> None:
     assert _e(holding, shallow) < CONSTRAINT_TOL
     holding.hold_depth = GRASP_HOLD_DEPTH
     assert _e(holding, shallow) > CONSTRAINT_TOL
+
+
+def test_footprint_inside_keeps_the_object_in_from_the_walls() -> None:
+    """A cube in the small box (14 cm inside): free at the centre, turned or not; 4 cm off
+    centre its side comes within 0.75 cm of the wall, short of the 2 cm slack; and the cost
+    grows with the excess, along the box's own axes."""
+    import torch
+
+    from gfc.compose.spatial import FootprintInside
+    from gfc.tasks.compile import footprint
+
+    c, h = footprint("cube")
+    yaw = 0.4                                    # the box turned on the table
+    u = np.array([np.cos(yaw), np.sin(yaw)])
+    f = FootprintInside(c, h, (0.6, 0.3), u, (0.07, 0.07), 0.02)
+
+    def e(dx: float, dy: float, turn: float) -> float:
+        p = np.r_[np.array([0.6, 0.3]) + dx * u + dy * np.array([-u[1], u[0]]), 0.02]
+        X = gm.make(p, gm.rot_z(yaw + turn))
+        return float(f.energy(torch.as_tensor(gm.pose_to_vec9(X))[None]).numpy()[0])
+
+    assert e(0.0, 0.0, 0.0) == 0.0 == e(0.0, 0.0, np.pi / 4) == e(0.02, 0.0, 0.0)
+    assert 0.0 < e(0.04, 0.0, 0.0) < e(0.05, 0.0, 0.0)
+    assert e(0.0, -0.04, 0.0) == pytest.approx(e(0.04, 0.0, 0.0)) and e(0.04, 0.0, 0.0) > 0
+    np.testing.assert_allclose(e(0.04, 0.0, 0.0), ((0.04 + 0.0225 + 0.02 - 0.07) / 0.5) ** 2,
+                               rtol=1e-5)
+    assert e(0.025, 0.0, np.pi / 4) > e(0.025, 0.0, 0.0) == 0.0  # turned, it reaches further

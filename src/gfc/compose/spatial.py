@@ -316,6 +316,38 @@ class FootprintsApart(_PoseEnergy):
         return (depth / POS_SCALE) ** 2
 
 
+class FootprintInside(_PoseEnergy):
+    """An object's footprint — a rectangle (centre and half extents in its frame, turned by
+    its yaw) — inside a fixed rectangle of the table plane (a box's inner walls: centre, unit
+    axis ``axis_u`` and half extents, world frame), ``margin`` in from each wall: the squared
+    excess of the footprint's reach along each of the rectangle's axes. Node: (the object,)."""
+
+    row_params = ("centre", "half", "region_centre", "axis_u", "region_half", "margin")
+
+    def __init__(self, centre: Sequence[float], half: Sequence[float],
+                 region_centre: Sequence[float], axis_u: Sequence[float],
+                 region_half: Sequence[float], margin: float) -> None:
+        super().__init__()
+        self.centre, self.half = tuple(map(float, centre)), tuple(map(float, half))
+        self.region_centre = tuple(map(float, region_centre))
+        self.axis_u, self.region_half = tuple(map(float, axis_u)), tuple(map(float, region_half))
+        self.margin = float(margin)
+
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        ((p, R),) = poses
+        c, u, v = FootprintsApart._rect(p, R, _t(self.centre, p))
+        half, H = _t(self.half, p), _t(self.region_half, p)
+        bu = _t(self.axis_u, p).expand_as(u)
+        bv = torch.stack([-bu[..., 1], bu[..., 0]], dim=-1)
+        d = c - _t(self.region_centre, p)
+        excess = []
+        for i, n in enumerate((bu, bv)):
+            reach = half[..., 0] * (u * n).sum(-1).abs() + half[..., 1] * (v * n).sum(-1).abs()
+            excess.append((d * n).sum(-1).abs() + reach + _t(self.margin, p) - H[..., i])
+        out = torch.stack(excess, dim=-1).clamp_min(0.0)
+        return ((out / POS_SCALE) ** 2).sum(-1)
+
+
 class RestsFlat(_PoseEnergy):
     """A placed object resting as it can rest: its design "up" axis along world +z, the
     squared distance ‖R e_z − e_z‖² (0.1 rad of tilt costs 0.01); or, ``any_face``, any of

@@ -22,6 +22,7 @@ import numpy as np
 from gfc import geometry as gm
 from gfc.compose.analytic import QuadraticEnergy
 from gfc.compose.spatial import (
+    FootprintInside,
     FootprintsApart,
     GraspClear,
     GripperAbove,
@@ -577,6 +578,12 @@ class _Builder:
             self.graph.spatial.append(SpatialFactor(
                 f"in {c.args['target']} @{c.step}", (b.nodes["effect_obj"],),
                 InRegion(lo, hi), CONSTRAINT_WEIGHT))
+            kind = self.kinds[c.args["obj"]]
+            if kind in BOX_PLACE_SLACK:
+                self.graph.spatial.append(SpatialFactor(
+                    f"{c.args['obj']} clear of {c.args['target']}'s walls @{c.step}",
+                    (b.nodes["effect_obj"],),
+                    footprint_inside(self.scene, c.args["target"], kind), CONSTRAINT_WEIGHT))
         elif c.skill == "strike":
             self.add_energy(f"strike aligned @{c.step}", strike_aligned(),
                             (self.cur[c.args["obj"]], self.cur[c.args["tool"]]), CW)
@@ -742,6 +749,28 @@ def box_region(scene: SceneSpec, box: str, kind: str) -> tuple[np.ndarray, np.nd
     z0 = float(X_WT[2, 3] - lo_O[2])
     return (np.array([W[:, 0].min(), W[:, 1].min(), z0 - PLACE_Z[0]]),
             np.array([W[:, 0].max(), W[:, 1].max(), z0 + PLACE_Z[1]]))
+
+
+#: how far (m) a placed object's footprint keeps in from a box's inner walls, by kind: the
+#: fingers that hold it must pass between them. Every collected successful placement of the
+#: cube into the small box kept 2.0 cm or more (123; median 3.2 cm); the region box_region
+#: gives let its centre lie 5.9 cm off the box's, its side through the wall. The hammer's
+#: placements have no slack to spare (its T-shaped parts' bounds pass the walls by up to
+#: 1 cm in 5% of them), so it keeps box_region alone.
+BOX_PLACE_SLACK = {"cube": 0.02}
+
+
+def footprint_inside(scene: SceneSpec, box: str, kind: str) -> FootprintInside:
+    """The footprint of an object of ``kind`` inside ``box``'s inner walls, BOX_PLACE_SLACK
+    in from them."""
+    from gfc.sim.predicates import BOX_INNER, support_frame
+
+    box_kind = scene.object(box).kind
+    X_WT = support_frame(box_kind, scene.object(box).X_WO)
+    centre, half = footprint(kind)
+    u = X_WT[:2, 0] / np.linalg.norm(X_WT[:2, 0])
+    return FootprintInside(centre, half, X_WT[:2, 3], u, np.asarray(BOX_INNER[box_kind]) / 2,
+                           BOX_PLACE_SLACK[kind])
 
 
 def compile_task(task: TaskSpec, scene: SceneSpec, library: ModelLibrary) -> CompiledTask:
