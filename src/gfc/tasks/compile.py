@@ -755,8 +755,8 @@ def box_region(scene: SceneSpec, box: str, kind: str) -> tuple[np.ndarray, np.nd
 #: fingers that hold it must pass between them. Every collected successful placement of the
 #: cube into the small box kept 2.0 cm or more (123; median 3.2 cm); the region box_region
 #: gives let its centre lie 5.9 cm off the box's, its side through the wall. The hammer's
-#: placements have no slack to spare (its T-shaped parts' bounds pass the walls by up to
-#: 1 cm in 5% of them), so it keeps box_region alone.
+#: placements have no slack to spare (the bounds of its T-shaped parts pass the walls in a
+#: quarter of them, by up to 1 cm), so it keeps box_region alone.
 BOX_PLACE_SLACK = {"cube": 0.02}
 
 
