@@ -6,6 +6,7 @@ import argparse
 import os
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -25,8 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=int, default=50)
     p.add_argument("--sampler", choices=sorted(SAMPLERS), default="mcmc")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--final-steps", type=int, default=None,
-                   help="Langevin steps at σ_min (mcmc only; default: sized from the field)")
+    sampler_option_args(p)
     p.add_argument("--no-compensation", action="store_true",
                    help="sum the temporal scores of shared nodes instead of averaging (for study)")
     p.set_defaults(func=cmd_sample)
@@ -35,6 +35,30 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--candidates", type=int, default=4000)
     d.set_defaults(func=cmd_demo)
+
+
+def sampler_option_args(p: argparse.ArgumentParser) -> None:
+    """The mcmc sampler's settings (``gfc sample``, ``plan``, ``eval`` and ``eval-skills``)."""
+    p.add_argument("--corrector-steps", type=int, default=None,
+                   help="mcmc: Langevin corrector steps at each level (default 1)")
+    p.add_argument("--final-steps", type=int, default=None,
+                   help="mcmc: Langevin steps at the last level (default: sized from the field)")
+    p.add_argument("--corrector-below", type=float, default=None, metavar="SIGMA",
+                   help="mcmc: corrector steps only at the levels with sigma <= SIGMA")
+
+
+def sampler_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The mcmc settings given on the command line, checked: the other samplers have none."""
+    opts = {k: v for k in ("corrector_steps", "final_steps", "corrector_below")
+            if (v := getattr(args, k, None)) is not None}
+    for k, v in opts.items():
+        flag = "--" + k.replace("_", "-")
+        if args.sampler != "mcmc":
+            raise GFCError(f"{flag} is a setting of the mcmc sampler; the {args.sampler} "
+                           "sampler has none")
+        if v < 0:
+            raise GFCError(f"{flag} must be >= 0, got {v}")
+    return opts
 
 
 def write_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -54,11 +78,7 @@ def cmd_sample(args: argparse.Namespace) -> int:
     if args.out.suffix != ".npz":
         raise GFCError(f"--out must name a .npz file, got {args.out}")
     graph = load_graph(args.graph)
-    opts = {}
-    if args.final_steps is not None:
-        if args.sampler != "mcmc":
-            raise GFCError("--final-steps applies to the mcmc sampler only")
-        opts["final_steps"] = args.final_steps
+    opts = sampler_options(args)
     res = sample_plan(graph, args.candidates, steps=args.steps, sampler=args.sampler,
                       seed=args.seed, compensate=not args.no_compensation, progress=True, **opts)
     write_npz_atomic(args.out, res.samples)

@@ -7,8 +7,8 @@ import json
 import time
 from typing import Any
 
+from gfc.compose.cli import sampler_option_args, sampler_options
 from gfc.errors import GFCError
-from gfc.eval.cli import sampler_option_args, sampler_options
 
 DATA_DIR = "out/data"
 

@@ -103,10 +103,10 @@ def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndar
     from gfc.skills.regrasp import grippers_clear
     from gfc.tasks.compile import wrist_within_reach
 
+    X_WE = X_WO @ gm.vec9_to_pose(actions)                     # every candidate at once
+    clear = [i for i in range(len(actions)) if grippers_clear(X_WE[i], X_WE_giver)]
     X_BW = gm.inverse(X_WB)
-    clear = [i for i in range(len(actions))
-             if grippers_clear(X_WO @ gm.vec9_to_pose(actions[i]), X_WE_giver)]
-    reach = [i for i in clear if wrist_within_reach(X_BW @ X_WO @ gm.vec9_to_pose(actions[i]))]
+    reach = [i for i in clear if wrist_within_reach(X_BW @ X_WE[i])]
     return (reach or clear or [0])[0]
 
 

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from gfc.compose.cli import sampler_option_args, sampler_options
 from gfc.compose.samplers import SAMPLERS
 from gfc.errors import GFCError
 
@@ -48,30 +49,6 @@ def _planning_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sampler", choices=sorted(SAMPLERS), default="sde")
     p.add_argument("--steps", type=int, default=50)
     sampler_option_args(p)
-
-
-def sampler_option_args(p: argparse.ArgumentParser) -> None:
-    """The mcmc sampler's settings (``gfc plan``, ``gfc eval`` and ``gfc eval-skills``)."""
-    p.add_argument("--corrector-steps", type=int, default=None,
-                   help="mcmc: Langevin corrector steps at each level (default 1)")
-    p.add_argument("--final-steps", type=int, default=None,
-                   help="mcmc: Langevin steps at the last level (default: sized from the field)")
-    p.add_argument("--corrector-below", type=float, default=None, metavar="SIGMA",
-                   help="mcmc: corrector steps only at the levels with sigma <= SIGMA")
-
-
-def sampler_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The mcmc settings given on the command line, checked: the other samplers have none."""
-    opts = {k: v for k in ("corrector_steps", "final_steps", "corrector_below")
-            if (v := getattr(args, k, None)) is not None}
-    for k, v in opts.items():
-        flag = "--" + k.replace("_", "-")
-        if args.sampler != "mcmc":
-            raise GFCError(f"{flag} is a setting of the mcmc sampler; the {args.sampler} "
-                           "sampler has none")
-        if v < 0:
-            raise GFCError(f"{flag} must be >= 0, got {v}")
-    return opts
 
 
 def cmd_tasks(args: argparse.Namespace) -> int:

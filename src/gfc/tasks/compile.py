@@ -107,11 +107,11 @@ REACH_INNER = 0.24
 
 def wrist_within_reach(X_BE: np.ndarray) -> bool:
     """Whether a gripper pose in its arm's base frame keeps the wrist between REACH_INNER and
-    REACH of the shoulder: the test the planner's WithinReach factors pose, on one pose."""
-    X_BE = np.asarray(X_BE, dtype=float)
-    wrist = X_BE[:3, :3] @ np.asarray(WRIST_E) + X_BE[:3, 3]
-    d = float(np.linalg.norm(wrist - np.asarray(SHOULDER_B)))
-    return REACH_INNER <= d <= REACH
+    REACH of the shoulder: the planner's WithinReach factor, met exactly, on one pose."""
+    import torch
+
+    v = torch.as_tensor(gm.pose_to_vec9(X_BE), dtype=torch.float64)[None]
+    return float(WithinReach(SHOULDER_B, REACH, WRIST_E, REACH_INNER).energy(v)[0]) == 0.0
 
 
 POUR_HEIGHT = 0.13        # m from the target mug's opening up to the source's, at Pour
