@@ -13,6 +13,7 @@ import yaml
 from gfc.cli import main as gfc_main
 from gfc.diffusion import (
     TrainConfig,
+    build_network,
     checkpoint_paths,
     load_learned_factor,
     parse_signature,
@@ -212,3 +213,54 @@ def test_edm_output_scaling_round_trips(tmp_path: Path) -> None:
     torch.testing.assert_close(f.score(x, 0.1), res.model.score(x, 0.1))
     with pytest.raises(ValueError, match="preconditioning"):
         with_overrides(QUICK, preconditioning="nope")
+
+
+POSE_FACTOR = parse_signature({"name": "handover", "nodes": [
+    {"name": "obj", "dim": 9, "role": "pre", "kind": "pose"},
+    {"name": "other", "dim": 9, "role": "pre", "kind": "pose"},
+    {"name": "grasp", "dim": 9, "role": "action"},
+]})
+
+
+def test_relative_token_is_the_pose_in_the_frame_node() -> None:
+    """relative_pose9 of two poses is the second in the first's frame (gfc.geometry's layout);
+    a relative token needs two pose nodes."""
+    from gfc import geometry as gm
+    from gfc.diffusion.network import relative_pose9
+
+    rng = np.random.default_rng(3)
+
+    def pose() -> np.ndarray:
+        q = rng.normal(size=4)
+        x, y, z, w = q / np.linalg.norm(q)
+        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        return gm.make(rng.normal(size=3) * 0.3, R)
+
+    A, B = [pose() for _ in range(5)], [pose() for _ in range(5)]
+    got = relative_pose9(torch.tensor(np.stack([gm.pose_to_vec9(a) for a in A])),
+                         torch.tensor(np.stack([gm.pose_to_vec9(b) for b in B])))
+    want = np.stack([gm.pose_to_vec9(gm.inverse(a) @ b) for a, b in zip(A, B, strict=True)])
+    np.testing.assert_allclose(got.numpy(), want, atol=1e-12)
+    with pytest.raises(ValueError, match="pose nodes"):
+        build_network(SIG.nodes, "GFC-XS", relative=[(0, 2)])     # 2-D nodes
+
+
+def test_relative_tokens_round_trip_and_are_not_stacked(tmp_path: Path) -> None:
+    from gfc.diffusion.factor import stack_key
+
+    data = np.random.default_rng(1).normal(size=(64, 27)).astype(np.float32) * 0.3
+    cfg = with_overrides(QUICK, relative=(("obj", "other"),), checkpoint_every=0)
+    res = train_model(data, POSE_FACTOR, config=cfg, out=tmp_path / "rel")
+    meta = json.loads(checkpoint_paths(tmp_path / "rel")[1].read_text())
+    assert meta["network"]["kwargs"]["relative"] == [[0, 1]]
+    f = load_learned_factor(tmp_path / "rel")
+    assert f.network.relative == ((0, 1),) and len(f.network.rel_encoders) == 1
+    x = torch.randn(10, 27)
+    torch.testing.assert_close(f.score(x, 0.1), res.model.score(x, 0.1))
+    assert stack_key(f) is None        # the stacked pass computes no relative tokens
+    plain = train_model(data, POSE_FACTOR, config=with_overrides(QUICK, checkpoint_every=0))
+    assert "relative" not in plain.model.network.settings and stack_key(plain.model) is not None
+    with pytest.raises(ValueError, match="does not have"):
+        train_model(data, POSE_FACTOR, config=with_overrides(QUICK, relative=(("obj", "x"),)))

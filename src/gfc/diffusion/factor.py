@@ -168,8 +168,10 @@ def load_learned_factor(path: str | Path, *,
 
 def stack_key(model: object) -> tuple[object, ...] | None:
     """Learned factors with equal keys have networks of one shape (settings, tokens, dims,
-    output scaling): :class:`StackedFactors` evaluates them together. None: not stackable."""
-    if not isinstance(model, LearnedFactor) or model.network._folded is None:
+    output scaling): :class:`StackedFactors` evaluates them together. None: not stackable
+    (also a network with relative tokens, which the stacked pass does not compute)."""
+    if not isinstance(model, LearnedFactor) or model.network._folded is None or \
+            model.network.relative:
         return None
     net = model.network
     shape = tuple(sorted((k, v) for k, v in net.settings.items() if k != "dropout"))  # eval

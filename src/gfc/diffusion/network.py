@@ -5,6 +5,13 @@ chosen by its (kind, role), gets a role and a position embedding, passes through
 blocks conditioned on the noise level by adaLN-Zero, and is decoded back to its own dimension by
 a decoder chosen by the same key.
 
+Optionally (``relative``), extra input tokens: for a pair (f, n) of pose nodes, node n's pose in
+node f's frame (:func:`relative_pose9`), computed from the noisy input. A ReGrasp model's action
+is a grasp in the object's frame, and what it must keep clear of is the giving gripper, a pose
+in the arm's base frame: the relation it has to learn is a product of two of its inputs, which a
+token hands it directly. The tokens are attended to and not decoded; the score stays a function
+of the same coordinates (the nodes'), so nothing about composition changes.
+
 The network predicts the noise ε of x_σ = x_0 + σ ε, and the score is −ε̂/σ. Its input and output
 are scaled with one *fixed* constant σ_data (never a per-dataset statistic, so that σ means the
 same thing in every factor; DESIGN.md §3):
@@ -35,6 +42,7 @@ import torch.nn.functional as F
 from torch import nn
 
 ROLES: tuple[str, ...] = ("pre", "action", "effect")
+POSE_DIM = 9            # a pose node: gfc.geometry.pose_to_vec9's [p / scale, R[:, 0], R[:, 1]]
 PRECONDITIONING = "eps-score-scaled-v1"   # the c_in/c_skip/c_out/c_noise below, in checkpoints
 #: the output scalings a network can be built with (the kind is stored in its checkpoint):
 #: "eps-score-scaled-v1" c_out = σ / sqrt(σ² + σ_data²) (above); "edm-v1" EDM's
@@ -70,6 +78,23 @@ class Conditioning:
     c_out: torch.Tensor                         # (B, 1)
     blocks: tuple[tuple[torch.Tensor, ...], ...]  # per block: 6 x (B, H) adaLN modulation
     final: tuple[torch.Tensor, ...]             # 2 x (B, H)
+
+
+def _columns(v: torch.Tensor) -> torch.Tensor:
+    # v: (N, 6) two rotation columns -> (N, 3, 3) their Gram-Schmidt rotation
+    e1 = F.normalize(v[:, :3], dim=1, eps=1e-6)
+    b = v[:, 3:] - (e1 * v[:, 3:]).sum(dim=1, keepdim=True) * e1
+    e2 = F.normalize(b, dim=1, eps=1e-6)
+    return torch.stack([e1, e2, torch.linalg.cross(e1, e2)], dim=2)
+
+
+def relative_pose9(x_f: torch.Tensor, x_n: torch.Tensor) -> torch.Tensor:
+    """(N, 9) poses X_AF, X_AN (``gfc.geometry.pose_to_vec9`` layout) -> (N, 9) X_FN, the
+    second in the first's frame, in the same layout (the same position scale)."""
+    R_AF, R_AN = _columns(x_f[:, 3:]), _columns(x_n[:, 3:])
+    p = torch.einsum("nji,nj->ni", R_AF, x_n[:, :3] - x_f[:, :3])          # R_AFᵀ (p_N − p_F)
+    R_FN = R_AF.transpose(1, 2) @ R_AN
+    return torch.cat([p, R_FN[:, :, 0], R_FN[:, :, 1]], dim=1)
 
 
 def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
@@ -200,12 +225,16 @@ class ScoreNet(nn.Module):
         preconditioning: str = PRECONDITIONING,
         frequency_embedding_size: int = 256,
         max_frequency: float = 10.0,
+        relative: Sequence[Sequence[int]] = (),
     ) -> None:
         super().__init__()
+        self.relative = tuple((int(f), int(n)) for f, n in relative)
         self.settings: dict[str, Any] = dict(
             hidden_size=hidden_size, depth=depth, num_heads=num_heads, mlp_ratio=mlp_ratio,
             dropout=dropout, frequency_embedding_size=frequency_embedding_size,
             max_frequency=max_frequency)
+        if self.relative:      # only when used, so older checkpoints keep their settings
+            self.settings["relative"] = [list(p) for p in self.relative]
         if not nodes:
             raise ValueError("a score network needs at least one node")
         for node in nodes:
@@ -232,7 +261,15 @@ class ScoreNet(nn.Module):
             if dims_of_key.setdefault(n.key, n.dim) != n.dim:
                 raise ValueError(
                     f"nodes of kind {n.kind!r} and role {n.role!r} have different dims")
+        for f, n in self.relative:
+            if not (0 <= f < len(nodes) and 0 <= n < len(nodes)) or f == n or \
+                    nodes[f].dim != POSE_DIM or nodes[n].dim != POSE_DIM:
+                raise ValueError(f"relative token ({f}, {n}): needs two distinct {POSE_DIM}-D "
+                                 "pose nodes of the signature")
         self.encoders = nn.ModuleDict({k: nn.Linear(dims_of_key[k], hidden_size) for k in keys})
+        self.rel_encoders = nn.ModuleList(
+            [nn.Linear(POSE_DIM, hidden_size) for _ in self.relative])
+        self.rel_embed = nn.Parameter(torch.zeros(1, len(self.relative), hidden_size))
         self.decoders = nn.ModuleDict({k: nn.Linear(hidden_size, dims_of_key[k]) for k in keys})
         self.role_embed = nn.Embedding(len(ROLES), hidden_size)
         self.pos_embed = nn.Parameter(torch.zeros(1, len(self.nodes), hidden_size))
@@ -258,6 +295,7 @@ class ScoreNet(nn.Module):
         # Role and position embeddings: small random values.
         nn.init.normal_(self.role_embed.weight, std=0.02)
         nn.init.normal_(self.pos_embed, std=0.02)
+        nn.init.normal_(self.rel_embed, std=0.02)
 
         # Noise-level embedding MLP.
         nn.init.normal_(self.noise_embedder.mlp[0].weight, std=0.02)
@@ -304,6 +342,15 @@ class ScoreNet(nn.Module):
             dim=1)                                                           # (N, T, H)
         return tokens + self.pos_embed + self.role_embed(self.role_ids)      # (N, T, H)
 
+    def embed_relative(self, x: torch.Tensor, c_in: torch.Tensor) -> torch.Tensor:
+        # x: (N, D) unscaled input -> (N, R, H): per pair (f, n) of ``relative``, node n's pose
+        # in node f's frame (relative_pose9; its translation scaled by c_in like the nodes)
+        feats = []
+        for (f, n), enc in zip(self.relative, self.rel_encoders, strict=True):
+            r = relative_pose9(x[:, self.slices[f]], x[:, self.slices[n]])   # (N, 9)
+            feats.append(enc(torch.cat([r[:, :3] * c_in, r[:, 3:]], dim=1)))
+        return torch.stack(feats, dim=1) + self.rel_embed                    # (N, R, H)
+
     def unembed_nodes(self, tokens: torch.Tensor) -> torch.Tensor:
         # tokens: (N, T, H) -> (N, D), each token decoded to its node's dims
         if self._folded is not None:
@@ -339,10 +386,12 @@ class ScoreNet(nn.Module):
         # x: (N, D) noisy sample, sigma: (N,) or (1,) or its Conditioning -> eps: (N, D)
         cond = sigma if isinstance(sigma, Conditioning) else self.condition(sigma.to(x.dtype))
         tokens = self.embed_nodes(x * cond.c_in)                             # (N, T, H)
+        if self.relative:
+            tokens = torch.cat([tokens, self.embed_relative(x, cond.c_in)], dim=1)  # (N, T+R, H)
         for block, mod in zip(self.blocks, cond.blocks, strict=True):
             tokens = block(tokens, mod)                                      # (N, T, H)
         tokens = self.final_layer(tokens, cond.final)                        # (N, T, H)
-        out = self.unembed_nodes(tokens)                                     # (N, D)
+        out = self.unembed_nodes(tokens[:, :len(self.nodes)])                # (N, D)
         return cond.c_skip * x - cond.c_out * out                            # (N, D)
 
 
@@ -360,12 +409,16 @@ NETWORK_CONFIGS: dict[str, dict[str, Any]] = {
 
 def build_network(nodes: Sequence[NodeSpec], config: str | dict[str, Any] = "GFC-S",
                   sigma_data: float = 0.5,
-                  preconditioning: str = PRECONDITIONING) -> ScoreNet:
-    """Build a :class:`ScoreNet` from a named config (or a dict of its keyword arguments)."""
+                  preconditioning: str = PRECONDITIONING,
+                  relative: Sequence[Sequence[int]] = ()) -> ScoreNet:
+    """Build a :class:`ScoreNet` from a named config (or a dict of its keyword arguments;
+    ``relative`` there, as a checkpoint stores it, or as the argument)."""
     if isinstance(config, str):
         if config not in NETWORK_CONFIGS:
             raise ValueError(f"unknown network config {config!r}; known: {sorted(NETWORK_CONFIGS)}")
         kwargs = NETWORK_CONFIGS[config]
     else:
         kwargs = config
+    if relative:
+        kwargs = {**kwargs, "relative": relative}
     return ScoreNet(nodes, sigma_data=sigma_data, preconditioning=preconditioning, **kwargs)

@@ -62,6 +62,8 @@ class TrainConfig:
     seed: int = 0
     threads: int | None = 1            # intra-op threads while training (None: torch's setting);
     # on 2 cores one thread is nearly as fast as two and immune to oversubscription
+    relative: tuple[tuple[str, str], ...] = ()   # (frame node, node) pairs by name: extra
+    # input tokens, the node's pose in the frame node's (gfc.diffusion.network.relative_pose9)
 
     def __post_init__(self) -> None:
         if self.steps < 1 or self.batch_size < 1:
@@ -80,6 +82,7 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["betas"] = list(self.betas)
+        d["relative"] = [list(p) for p in self.relative]
         return d
 
 
@@ -186,8 +189,14 @@ def _train(x_all: torch.Tensor, signature: FactorSignature, config: TrainConfig,
     m = x_all.shape[0]
     torch.manual_seed(config.seed)          # initialisation and dropout
     gen = torch.Generator().manual_seed(config.seed + 1)   # batches, σ and ε
+    names = [n.name for n in signature.nodes]
+    unknown = [nm for pair in config.relative for nm in pair if nm not in names]
+    if unknown:
+        raise ValueError(f"relative tokens name nodes {unknown} that {signature.name!r} "
+                         f"does not have (its nodes: {', '.join(names)})")
     net = build_network(signature.nodes, config.network, sigma_data=config.sigma_data,
-                        preconditioning=config.preconditioning)
+                        preconditioning=config.preconditioning,
+                        relative=[(names.index(f), names.index(n)) for f, n in config.relative])
     ema = copy.deepcopy(net).eval().requires_grad_(False)
     net.train()
     params = [p for p in net.parameters()]
