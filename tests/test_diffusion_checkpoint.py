@@ -247,8 +247,10 @@ def test_relative_token_is_the_pose_in_the_frame_node() -> None:
         build_network(SIG.nodes, "GFC-XS", relative=[(0, 2)])     # 2-D nodes
 
 
-def test_relative_tokens_round_trip_and_are_not_stacked(tmp_path: Path) -> None:
-    from gfc.diffusion.factor import stack_key
+def test_relative_tokens_round_trip_and_stack(tmp_path: Path) -> None:
+    """A network with a relative token reloads as trained, and the stacked (batched) pass
+    computes its tokens as the network does; networks without it stack apart."""
+    from gfc.diffusion.factor import StackedFactors, stack_key
 
     data = np.random.default_rng(1).normal(size=(64, 27)).astype(np.float32) * 0.3
     cfg = with_overrides(QUICK, relative=(("obj", "other"),), checkpoint_every=0)
@@ -259,8 +261,23 @@ def test_relative_tokens_round_trip_and_are_not_stacked(tmp_path: Path) -> None:
     assert f.network.relative == ((0, 1),) and len(f.network.rel_encoders) == 1
     x = torch.randn(10, 27)
     torch.testing.assert_close(f.score(x, 0.1), res.model.score(x, 0.1))
-    assert stack_key(f) is None        # the stacked pass computes no relative tokens
+    other = train_model(data, POSE_FACTOR, config=with_overrides(cfg, seed=5)).model
     plain = train_model(data, POSE_FACTOR, config=with_overrides(QUICK, checkpoint_every=0))
-    assert "relative" not in plain.model.network.settings and stack_key(plain.model) is not None
+    assert "relative" not in plain.model.network.settings
+    assert stack_key(f) == stack_key(other) != stack_key(plain.model)
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():       # six steps leave the adaLN gates near zero: make every path count
+        for m in (f, other):
+            for p in m.network.parameters():
+                p.add_(0.1 * torch.randn(p.shape, generator=gen))
+            m.network.fold_node_io()
+            m._cond.clear()
+    xs = torch.randn(3, 10, 27) * 0.5
+    stacked = StackedFactors([f, other, f])
+    got = stacked.eps(xs, 0.2)
+    for i, m in enumerate((f, other, f)):
+        torch.testing.assert_close(got[i], m.eps(xs[i], 0.2), atol=1e-6, rtol=1e-6)
+    stacked.relative, stacked.rel = [], []
+    assert (stacked.eps(xs, 0.2) - got).abs().max() > 1e-3   # the tokens are in the pass
     with pytest.raises(ValueError, match="does not have"):
         train_model(data, POSE_FACTOR, config=with_overrides(QUICK, relative=(("obj", "x"),)))

@@ -12,7 +12,13 @@ import torch.nn.functional as F
 from torch import nn
 
 from gfc.diffusion.checkpoint import read_checkpoint
-from gfc.diffusion.network import PRECONDITIONINGS, Conditioning, ScoreNet, build_network
+from gfc.diffusion.network import (
+    PRECONDITIONINGS,
+    Conditioning,
+    ScoreNet,
+    build_network,
+    relative_pose9,
+)
 from gfc.diffusion.schedule import NoiseSchedule
 from gfc.diffusion.signature import FactorSignature
 from gfc.errors import CheckpointError, SpecError
@@ -168,13 +174,13 @@ def load_learned_factor(path: str | Path, *,
 
 def stack_key(model: object) -> tuple[object, ...] | None:
     """Learned factors with equal keys have networks of one shape (settings, tokens, dims,
-    output scaling): :class:`StackedFactors` evaluates them together. None: not stackable
-    (also a network with relative tokens, which the stacked pass does not compute)."""
-    if not isinstance(model, LearnedFactor) or model.network._folded is None or \
-            model.network.relative:
+    output scaling, relative tokens): :class:`StackedFactors` evaluates them together. None:
+    not stackable."""
+    if not isinstance(model, LearnedFactor) or model.network._folded is None:
         return None
     net = model.network
-    shape = tuple(sorted((k, v) for k, v in net.settings.items() if k != "dropout"))  # eval
+    shape = tuple(sorted((k, net.relative if k == "relative" else v)   # hashable pairs
+                         for k, v in net.settings.items() if k != "dropout"))  # eval
     return (shape, len(net.nodes), net.dim, net.sigma_data, net.preconditioning)
 
 
@@ -196,6 +202,7 @@ class StackedFactors:
         nets = [f.network for f in factors]
         net = nets[0]
         self.tokens, self.dim, self.hidden = len(net.nodes), net.dim, net.hidden_size
+        self.relative = [(net.slices[f], net.slices[n]) for f, n in net.relative]
         self.heads = int(net.settings["num_heads"])
 
         def stack(get: Any) -> torch.Tensor:
@@ -206,6 +213,10 @@ class StackedFactors:
         self.b_enc = torch.stack([f[1] for f in folded])[:, None]         # (M, 1, T·H)
         self.w_dec = torch.stack([f[2] for f in folded])                  # (M, T·H, D)
         self.b_dec = torch.stack([f[3] for f in folded])[:, None]         # (M, 1, D)
+        # per relative token r: its encoder (M, 9, H), and bias with its embedding (M, 1, H)
+        self.rel = [(stack(lambda n, r=r: n.rel_encoders[r].weight.T),
+                     stack(lambda n, r=r: n.rel_encoders[r].bias + n.rel_embed[0, r])[:, None])
+                    for r in range(len(self.relative))]
         self.blocks = []
         for b in range(len(net.blocks)):
             def lin(name: str, b: int = b) -> tuple[torch.Tensor, torch.Tensor]:
@@ -243,22 +254,31 @@ class StackedFactors:
             c_in, c_skip, c_out, *mods = self._conditioning(float(sigma))
             x32 = x.to(torch.float32)
             tok = torch.baddbmm(self.b_enc, x32 * c_in, self.w_enc).view(M, B, T, H)
+            if self.relative:                     # as ScoreNet.embed_relative, per member
+                rel = []
+                for (sf, sn), (w, b) in zip(self.relative, self.rel, strict=True):
+                    r = relative_pose9(x32[..., sf].reshape(M * B, -1),
+                                       x32[..., sn].reshape(M * B, -1)).view(M, B, -1)
+                    r = torch.cat([r[..., :3] * c_in, r[..., 3:]], dim=-1)   # (M, B, 9)
+                    rel.append(torch.baddbmm(b, r, w))                        # (M, B, H)
+                tok = torch.cat([tok, torch.stack(rel, dim=2)], dim=2)        # (M, B, T+R, H)
+            T_all = tok.shape[2]
             for i, ((qkv_w, qkv_b), (proj_w, proj_b), (fc1_w, fc1_b), (fc2_w, fc2_b)) in \
                     enumerate(self.blocks):
                 shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = mods[6 * i: 6 * i + 6]
                 y = F.layer_norm(tok, (H,), eps=1e-6) * (1 + scale_a) + shift_a
-                qkv = torch.baddbmm(qkv_b, y.view(M, B * T, H), qkv_w)
-                qkv = qkv.view(M * B, T, 3, self.heads, H // self.heads)
+                qkv = torch.baddbmm(qkv_b, y.view(M, B * T_all, H), qkv_w)
+                qkv = qkv.view(M * B, T_all, 3, self.heads, H // self.heads)
                 q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)   # (M·B, heads, T, H/heads)
                 a = F.scaled_dot_product_attention(q, k, v).transpose(1, 2)
-                a = torch.baddbmm(proj_b, a.reshape(M, B * T, H), proj_w)
-                tok = tok + gate_a * a.view(M, B, T, H)
+                a = torch.baddbmm(proj_b, a.reshape(M, B * T_all, H), proj_w)
+                tok = tok + gate_a * a.view(M, B, T_all, H)
                 y = F.layer_norm(tok, (H,), eps=1e-6) * (1 + scale_m) + shift_m
-                y = F.gelu(torch.baddbmm(fc1_b, y.view(M, B * T, H), fc1_w),
+                y = F.gelu(torch.baddbmm(fc1_b, y.view(M, B * T_all, H), fc1_w),
                            approximate="tanh")
-                tok = tok + gate_m * torch.baddbmm(fc2_b, y, fc2_w).view(M, B, T, H)
+                tok = tok + gate_m * torch.baddbmm(fc2_b, y, fc2_w).view(M, B, T_all, H)
             shift, scale = mods[-2:]
-            y = F.layer_norm(tok, (H,), eps=1e-6) * (1 + scale) + shift
+            y = F.layer_norm(tok[:, :, :T], (H,), eps=1e-6) * (1 + scale) + shift
             out = torch.baddbmm(self.b_dec, y.reshape(M, B, T * H), self.w_dec)
             eps = c_skip * x32 - c_out * out
         return eps.to(x.dtype)

@@ -269,7 +269,9 @@ class ScoreNet(nn.Module):
         self.encoders = nn.ModuleDict({k: nn.Linear(dims_of_key[k], hidden_size) for k in keys})
         self.rel_encoders = nn.ModuleList(
             [nn.Linear(POSE_DIM, hidden_size) for _ in self.relative])
-        self.rel_embed = nn.Parameter(torch.zeros(1, len(self.relative), hidden_size))
+        self.rel_embed: nn.Parameter | None = None    # absent without tokens: older weights
+        if self.relative:
+            self.rel_embed = nn.Parameter(torch.zeros(1, len(self.relative), hidden_size))
         self.decoders = nn.ModuleDict({k: nn.Linear(hidden_size, dims_of_key[k]) for k in keys})
         self.role_embed = nn.Embedding(len(ROLES), hidden_size)
         self.pos_embed = nn.Parameter(torch.zeros(1, len(self.nodes), hidden_size))
@@ -295,7 +297,8 @@ class ScoreNet(nn.Module):
         # Role and position embeddings: small random values.
         nn.init.normal_(self.role_embed.weight, std=0.02)
         nn.init.normal_(self.pos_embed, std=0.02)
-        nn.init.normal_(self.rel_embed, std=0.02)
+        if self.rel_embed is not None:
+            nn.init.normal_(self.rel_embed, std=0.02)
 
         # Noise-level embedding MLP.
         nn.init.normal_(self.noise_embedder.mlp[0].weight, std=0.02)
