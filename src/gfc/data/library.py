@@ -32,6 +32,14 @@ MANIFEST = "manifest.json"
 #: 8000 steps gets close to the data (bench/bench_library.py measures it)
 NETWORK = "GFC-S"
 TRAIN_STEPS = 8000
+#: relative input tokens per skill (TrainConfig.relative): ReGrasp's model sees the giving
+#: gripper in the object's frame, the frame its action (the new grasp X_OG) is in. On the
+#: nail's 155 hand-overs it took eval-skills from 12 / 45 to 21 / 41 (two seeds); the same
+#: token for Place and Move (the grasp, pre_ee in pre_obj's frame) changed nothing beyond
+#: noise on place_nail_table and move_pot (39 / 57 against 36 / 56, 27 / 51 against 27 / 49)
+RELATIVE_TOKENS: dict[str, tuple[tuple[str, str], ...]] = {
+    "regrasp": (("pre_obj", "pre_other_ee"),),
+}
 
 
 @dataclass
@@ -151,7 +159,8 @@ def build_model(name: str, data_root: str, lib_root: str, work_root: str, steps:
     work = Path(work_root) / name
     t0 = time.perf_counter()
     res = train_model(np.asarray(x, dtype=np.float32), sig,
-                      config=TrainConfig(**{**(options or {}), "steps": steps,
+                      config=TrainConfig(**{"relative": RELATIVE_TOKENS.get(key.skill, ()),
+                                            **(options or {}), "steps": steps,
                                             "network": network, "seed": seed,
                                             "checkpoint_every": 0}),
                       out=work, data_info={"data_manifest_sha256": data_hash})
