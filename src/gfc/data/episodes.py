@@ -46,11 +46,6 @@ HANDOVER_TRIES = 8
 REGRASP_DRAWS = 128
 REGRASP_FACING = 0.0
 REGRASP_MAX_UP = 0.7
-#: a receiving grasp approaching from above (the approach axis's W z below this) counts as
-#: reachable whatever its bearing: the facing test alone let through a grasp from above only
-#: when it leaned towards the receiver, and 4% of the hammer's hand-over grasps came from
-#: above, so the receiver could seldom set the hammer down flat (Hammer Place)
-REGRASP_FROM_ABOVE = -0.7
 #: kinds handed over face to face: a cube held across two faces leaves one pair of faces
 #: free, reached only from the side opposite the giver's palm (the other two sides carry the
 #: giver's fingers). So the giver offers it with its approach axis pointing at the receiver
@@ -637,8 +632,8 @@ class _Chunk:
         """A grasp proposal whose open gripper keeps clear of the giver's and that the receiver
         can reach: approaching from its own side (the approach axis along the horizontal
         direction from its base to the object by more than REGRASP_FACING) and not steeply
-        upwards, or from above (REGRASP_FROM_ABOVE). The first of REGRASP_DRAWS that does,
-        else the first clear one, else the last drawn."""
+        upwards. The first of REGRASP_DRAWS that does, else the first clear one, else the last
+        drawn."""
         w = self.world
         X_WO, X_WE_giver = w.object_pose(obj), w.ee_pose(w.other(receiver))
         u = gm.position(X_WO) - w.X_WB[receiver][:3, 3]
@@ -653,8 +648,7 @@ class _Chunk:
                 X_OG = propose_grasp(kind, self.rng, sides=True)
             if grippers_clear(X_WO @ X_OG, X_WE_giver):
                 a_W = X_WO[:3, :3] @ X_OG[:3, 2]          # the approach axis in W
-                if float(a_W @ u) > REGRASP_FACING and a_W[2] < REGRASP_MAX_UP or \
-                        a_W[2] < REGRASP_FROM_ABOVE:
+                if float(a_W @ u) > REGRASP_FACING and a_W[2] < REGRASP_MAX_UP:
                     return X_OG
                 clear = X_OG if clear is None else clear
         return clear if clear is not None else X_OG
