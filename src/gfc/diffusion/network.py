@@ -392,8 +392,8 @@ class ScoreNet(nn.Module):
         if self.relative:
             tokens = torch.cat([tokens, self.embed_relative(x, cond.c_in)], dim=1)  # (N, T+R, H)
         for block, mod in zip(self.blocks, cond.blocks, strict=True):
-            tokens = block(tokens, mod)                                      # (N, T, H)
-        tokens = self.final_layer(tokens, cond.final)                        # (N, T, H)
+            tokens = block(tokens, mod)                                      # (N, T+R, H)
+        tokens = self.final_layer(tokens, cond.final)                        # (N, T+R, H)
         out = self.unembed_nodes(tokens[:, :len(self.nodes)])                # (N, D)
         return cond.c_skip * x - cond.c_out * out                            # (N, D)
 
