@@ -247,6 +247,22 @@ def test_relative_token_is_the_pose_in_the_frame_node() -> None:
         build_network(SIG.nodes, "GFC-XS", relative=[(0, 2)])     # 2-D nodes
 
 
+def test_gfc_train_relative_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    x = np.random.default_rng(2).normal(size=(40, 27)).astype(np.float32) * 0.3
+    np.savez(tmp_path / "data.npz", obj=x[:, :9], other=x[:, 9:18], grasp=x[:, 18:])
+    (tmp_path / "factor.yaml").write_text(yaml.safe_dump(POSE_FACTOR.to_dict()))
+    args = ["train", str(tmp_path / "data.npz"), "--factor", str(tmp_path / "factor.yaml"),
+            "--steps", "2", "--quiet"]
+    assert gfc_main([*args, "--out", str(tmp_path / "rel"), "--relative", "obj:other"]) == 0
+    assert load_learned_factor(tmp_path / "rel").network.relative == ((0, 1),)
+    capsys.readouterr()
+    for bad in ("obj", "obj:obj", "obj:nope"):
+        assert gfc_main([*args, "--out", str(tmp_path / "bad"), "--relative", bad]) == 2
+        err = capsys.readouterr().err
+        assert "--relative" in err and "FRAME:NODE" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "bad.json").exists()
+
+
 def test_relative_tokens_round_trip_and_stack(tmp_path: Path) -> None:
     """A network with a relative token reloads as trained, and the stacked (batched) pass
     computes its tokens as the network does; networks without it stack apart."""

@@ -1,4 +1,5 @@
-"""``gfc train DATA.npz --factor FACTOR.yaml --out CKPT [--steps N] [--seed S]`` (DESIGN.md §8)."""
+"""``gfc train DATA.npz --factor FACTOR.yaml --out CKPT [--steps N] [--seed S]`` (DESIGN.md §8),
+and ``--relative FRAME:NODE`` for a relative input token (gfc.diffusion.network)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from gfc.diffusion.checkpoint import checkpoint_paths
+from gfc.diffusion.network import POSE_DIM
 from gfc.diffusion.signature import load_dataset, load_signature
 from gfc.diffusion.train import TrainConfig, train_model, with_overrides
 from gfc.errors import GFCError
@@ -36,6 +38,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--checkpoint-every", type=int, default=None,
                    help=f"steps between periodic checkpoints, 0 = final only "
                         f"(default {defaults.checkpoint_every})")
+    p.add_argument("--relative", action="append", default=[], metavar="FRAME:NODE",
+                   help="an extra input token: pose node NODE in pose node FRAME's frame "
+                        "(repeatable; both 9-D pose nodes of FACTOR.yaml)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train)
 
@@ -43,10 +48,20 @@ def register(subparsers: Any) -> None:
 def run_train(args: argparse.Namespace) -> int:
     signature = load_signature(args.factor)
     data = load_dataset(args.data, signature)
+    dims = {n.name: n.dim for n in signature.nodes}
+    relative = []
+    for text in args.relative:
+        pair = tuple(text.split(":"))
+        if len(pair) != 2 or pair[0] == pair[1] or any(dims.get(nm) != POSE_DIM for nm in pair):
+            raise GFCError(f"--relative {text!r}: expected FRAME:NODE, two different "
+                           f"{POSE_DIM}-D nodes of {signature.name!r} (its nodes: "
+                           f"{', '.join(f'{k}:{d}' for k, d in dims.items())})")
+        relative.append(pair)
     try:
         config = with_overrides(TrainConfig(), steps=args.steps, seed=args.seed,
                                 batch_size=args.batch_size,
-                                checkpoint_every=args.checkpoint_every)
+                                checkpoint_every=args.checkpoint_every,
+                                relative=tuple(relative) or None)
     except ValueError as exc:
         raise GFCError(str(exc)) from None
     result = train_model(
