@@ -9,9 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from gfc.diffusion.checkpoint import checkpoint_paths
-from gfc.diffusion.network import POSE_DIM
 from gfc.diffusion.signature import load_dataset, load_signature
-from gfc.diffusion.train import TrainConfig, train_model, with_overrides
+from gfc.diffusion.train import TrainConfig, relative_indices, train_model, with_overrides
 from gfc.errors import GFCError
 
 
@@ -48,14 +47,15 @@ def register(subparsers: Any) -> None:
 def run_train(args: argparse.Namespace) -> int:
     signature = load_signature(args.factor)
     data = load_dataset(args.data, signature)
-    dims = {n.name: n.dim for n in signature.nodes}
     relative = []
     for text in args.relative:
         pair = tuple(text.split(":"))
-        if len(pair) != 2 or pair[0] == pair[1] or any(dims.get(nm) != POSE_DIM for nm in pair):
-            raise GFCError(f"--relative {text!r}: expected FRAME:NODE, two different "
-                           f"{POSE_DIM}-D nodes of {signature.name!r} (its nodes: "
-                           f"{', '.join(f'{k}:{d}' for k, d in dims.items())})")
+        try:
+            if len(pair) != 2:
+                raise ValueError("not a pair of node names")
+            relative_indices(signature, [pair])        # what training would refuse
+        except ValueError as exc:
+            raise GFCError(f"--relative {text!r}: {exc} (expected FRAME:NODE)") from None
         relative.append(pair)
     try:
         config = with_overrides(TrainConfig(), steps=args.steps, seed=args.seed,

@@ -18,7 +18,7 @@ import copy
 import hashlib
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -31,6 +31,7 @@ from gfc.diffusion.checkpoint import checkpoint_paths, write_checkpoint
 from gfc.diffusion.factor import LearnedFactor
 from gfc.diffusion.network import (
     NETWORK_CONFIGS,
+    POSE_DIM,
     PRECONDITIONING,
     PRECONDITIONINGS,
     ScoreNet,
@@ -183,20 +184,33 @@ def train_model(
         torch.set_num_threads(threads_before)
 
 
+def relative_indices(signature: FactorSignature,
+                     pairs: Sequence[tuple[str, str]]) -> list[tuple[int, int]]:
+    """(frame node, node) pairs by name -> their positions in the signature; ValueError
+    naming the pair unless both are different pose nodes of it."""
+    names = [n.name for n in signature.nodes]
+    out = []
+    for f, n in pairs:
+        if f not in names or n not in names:
+            raise ValueError(f"relative token {f}:{n}: {signature.name!r} does not have "
+                             f"both (its nodes: {', '.join(names)})")
+        i, j = names.index(f), names.index(n)
+        if i == j or signature.nodes[i].dim != POSE_DIM or signature.nodes[j].dim != POSE_DIM:
+            raise ValueError(f"relative token {f}:{n}: needs two different {POSE_DIM}-D pose "
+                             f"nodes of {signature.name!r}")
+        out.append((i, j))
+    return out
+
+
 def _train(x_all: torch.Tensor, signature: FactorSignature, config: TrainConfig,
            schedule: NoiseSchedule, out: str | Path | None, progress: bool, info: dict[str, Any],
            callback: Callable[[int, float], None] | None) -> TrainResult:
     m = x_all.shape[0]
     torch.manual_seed(config.seed)          # initialisation and dropout
     gen = torch.Generator().manual_seed(config.seed + 1)   # batches, σ and ε
-    names = [n.name for n in signature.nodes]
-    unknown = [nm for pair in config.relative for nm in pair if nm not in names]
-    if unknown:
-        raise ValueError(f"relative tokens name nodes {unknown} that {signature.name!r} "
-                         f"does not have (its nodes: {', '.join(names)})")
     net = build_network(signature.nodes, config.network, sigma_data=config.sigma_data,
                         preconditioning=config.preconditioning,
-                        relative=[(names.index(f), names.index(n)) for f, n in config.relative])
+                        relative=relative_indices(signature, config.relative))
     ema = copy.deepcopy(net).eval().requires_grad_(False)
     net.train()
     params = [p for p in net.parameters()]
