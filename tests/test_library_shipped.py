@@ -87,3 +87,40 @@ def test_eval_skills_writes_skills_json(tmp_path: Path):
         assert r["trials"] + r["setup_failed"] == 2
         assert r["successes"] + r["type1"] + r["type2"] + r["type3"] == r["trials"]
         assert {"skill", "object", "arm", "trials", "success"} <= set(r)
+
+
+@pytest.mark.slow
+def test_eval_skills_workers_and_resume(tmp_path: Path, monkeypatch):
+    """Two worker processes write every model's row; run again with the same settings, the
+    finished models are read back from skills.jsonl, not evaluated again; other settings (a
+    new seed) evaluate afresh."""
+    from gfc.data import evaluate
+
+    args = ["eval-skills", "--trials", "1", "--models", "pick_cube", "push_cube",
+            "--workers", "2", "--out", str(tmp_path)]
+    assert main(args) == 0
+    first = json.loads((tmp_path / "skills.json").read_text())
+    assert [r["model"] for r in first["skills"]] == ["pick_cube", "push_cube"]
+    assert len((tmp_path / "skills.jsonl").read_text().splitlines()) == 2
+
+    calls: list[str] = []
+
+    def counting(lib, entry, trials, seed, **kw):
+        calls.append(entry.name)
+        return evaluate.ModelResult(entry.name, entry.skill, entry.object, entry.target)
+
+    monkeypatch.setattr(evaluate, "evaluate_model", counting)
+    assert main(args[:-2] + ["--workers", "1", "--out", str(tmp_path)]) == 0
+    assert calls == []  # resumed: both rows came from the log
+    again = json.loads((tmp_path / "skills.json").read_text())
+    assert again["skills"] == first["skills"]
+    assert main([*args[:-4], "--workers", "1", "--seed", "1", "--out", str(tmp_path)]) == 0
+    assert calls == ["pick_cube", "push_cube"]
+
+
+def test_eval_skills_rejects_zero_workers(tmp_path: Path, capsys):
+    assert main(["eval-skills", "--trials", "1", "--workers", "0",
+                 "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "--workers" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()

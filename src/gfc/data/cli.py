@@ -52,6 +52,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--models", nargs="*")
     p.add_argument("--sampler", default="sde", choices=("ode", "sde", "mcmc"))
     p.add_argument("--steps", type=int, default=50)
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes; each evaluates whole models (default 1)")
     sampler_option_args(p)
     p.set_defaults(func=run_eval)
 
@@ -139,9 +141,12 @@ def run_eval(args: argparse.Namespace) -> int:
         bad = [m for m in args.models if m not in known]
         if bad:
             raise GFCError(f"unknown models {bad}; see `gfc skills`")
+    if args.workers < 1:
+        raise GFCError(f"--workers must be >= 1, got {args.workers}")
     opts = sampler_options(args)
     rep = eval_skills(lib, args.trials, args.seed, args.out, models=args.models,
-                      sampler=args.sampler, steps=args.steps, options=opts)
+                      sampler=args.sampler, steps=args.steps, options=opts,
+                      workers=args.workers)
     print(f"{'model':28s} {'trials':>6s} {'success':>8s} {'t1':>4s} {'t2':>4s} {'t3':>4s}")
     for r in rep["skills"]:
         print(f"{r['model']:28s} {r['trials']:6d} {r['success']:8.2f} {r['type1']:4d} "

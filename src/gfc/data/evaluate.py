@@ -196,28 +196,102 @@ def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: in
     return out
 
 
+def _settings_key(lib: SkillLibrary, trials: int, seed: int, sampler: str, steps: int,
+                  options: dict[str, Any]) -> str:
+    """What a finished model row depends on: a row logged under another key is run again."""
+    return json.dumps({"library": str(lib.root), "trials": trials, "seed": seed,
+                       "sampler": sampler, "steps": steps, "options": options}, sort_keys=True)
+
+
+def _init_worker() -> None:
+    from gfc.data.collect import _init_worker as init
+
+    init()
+
+
+def _evaluate_in_worker(root: str, name: str, trials: int, seed: int, sampler: str, steps: int,
+                        options: dict[str, Any]) -> dict[str, Any]:
+    from gfc.data.library import load_library
+
+    lib = load_library(root)
+    entry = next(e for e in lib.entries if e.name == name)
+    return evaluate_model(lib, entry, trials, seed, sampler=sampler, steps=steps,
+                          options=options).row()
+
+
+def _read_rows(path: Path, key: str) -> dict[str, dict[str, Any]]:
+    rows: dict[str, dict[str, Any]] = {}
+    if not path.exists():
+        return rows
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line cut by an interruption: that model is simply run again
+        if rec.get("settings") == key:
+            rows[rec["row"]["model"]] = rec["row"]
+    return rows
+
+
 def eval_skills(lib: SkillLibrary, trials: int, seed: int, out_dir: str | Path, *,
                 models: list[str] | None = None, sampler: str = "sde", steps: int = 50,
-                options: dict[str, Any] | None = None, progress: bool = True) -> dict[str, Any]:
+                options: dict[str, Any] | None = None, progress: bool = True,
+                workers: int = 1) -> dict[str, Any]:
+    """Evaluate the library's models (or ``models``) and write ``out_dir/skills.json``.
+
+    Each finished model's row is appended to ``out_dir/skills.jsonl`` as it completes, so an
+    interrupted run, started again with the same settings, evaluates only the models it had
+    not finished. With ``workers`` > 1 the models run in that many processes (one model per
+    process at a time); a model's trials and seeds do not depend on which process runs it.
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    opts = options or {}
     entries = [e for e in lib.entries if models is None or e.name in models]
-    bar = tqdm(total=trials * len(entries), desc="eval-skills", unit="trial",
-               disable=not progress, dynamic_ncols=True)
-    rows = []
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    log = out / "skills.jsonl"
+    key = _settings_key(lib, trials, seed, sampler, steps, opts)
+    done = _read_rows(log, key)
+    todo = [e for e in entries if e.name not in done]
+    bar = tqdm(total=trials * len(entries), initial=trials * (len(entries) - len(todo)),
+               desc="eval-skills", unit="trial", disable=not progress, dynamic_ncols=True)
     t0 = time.perf_counter()
+
+    def record(row: dict[str, Any], fh: Any) -> None:
+        fh.write(json.dumps({"settings": key, "row": row}) + "\n")
+        fh.flush()
+        done[row["model"]] = row
+
     try:
-        for e in entries:
-            rows.append(evaluate_model(lib, e, trials, seed, sampler=sampler, steps=steps,
-                                       options=options, bar=bar).row())
+        with log.open("a") as fh:
+            if workers == 1 or len(todo) <= 1:
+                for e in todo:
+                    record(evaluate_model(lib, e, trials, seed, sampler=sampler, steps=steps,
+                                          options=opts, bar=bar).row(), fh)
+            else:
+                from concurrent.futures import ProcessPoolExecutor, as_completed
+                from multiprocessing import get_context
+
+                with ProcessPoolExecutor(max_workers=min(workers, len(todo)),
+                                         mp_context=get_context("spawn"),
+                                         initializer=_init_worker) as pool:
+                    futs = [pool.submit(_evaluate_in_worker, str(lib.root), e.name, trials,
+                                        seed, sampler, steps, opts) for e in todo]
+                    for f in as_completed(futs):
+                        row = f.result()
+                        record(row, fh)
+                        bar.update(trials)
+                        bar.set_postfix_str(f"{row['model']} {row['successes']}/{row['trials']}")
     finally:
         bar.close()
+    rows = [done[e.name] for e in entries]
     succ = [r["success"] for r in rows]
     report = {"trials": trials, "seed": seed, "sampler": sampler, "steps": steps,
-              "sampler_options": options or {}, "library": str(lib.root),
+              "sampler_options": opts, "library": str(lib.root), "workers": workers,
               "mean_success": float(np.mean(succ)) if succ else 0.0,
               "min_success": float(np.min(succ)) if succ else 0.0,
               "seconds": round(time.perf_counter() - t0, 1), "skills": rows}
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     from gfc.data.store import atomic_write
 
     atomic_write(out / "skills.json", (json.dumps(report, indent=1) + "\n").encode())

@@ -58,12 +58,17 @@ class KinematicArm:
         self.X_WB = np.asarray(X_WB, dtype=float)
         self.X_BW = gm.inverse(self.X_WB)
         self.stats = IKStats()
+        #: each finger's opening (m) that collision queries model: the live gripper's, as
+        #: last synced (open until then)
+        self.fingers = FINGER_OPEN
 
-    def set_q(self, q: Array, fingers: float = FINGER_OPEN) -> None:
+    def set_q(self, q: Array, fingers: float | None = None) -> None:
+        """Joints at q; fingers at ``fingers`` (each, m), else at the synced opening."""
+        w = self.fingers if fingers is None else fingers
         for j, v in zip(ARM_JOINTS, q, strict=True):
             pb.resetJointState(self.body, j, float(v), physicsClientId=self.client)
         for j in FINGER_JOINTS:
-            pb.resetJointState(self.body, j, fingers, physicsClientId=self.client)
+            pb.resetJointState(self.body, j, w, physicsClientId=self.client)
 
     def ee_pose(self) -> Array:
         """X_WE at the current joint state."""

@@ -22,7 +22,7 @@ import pybullet_data
 
 from gfc import geometry as gm
 from gfc.geometry import Array
-from gfc.sim.arm import GRIPPER_LINKS, PANDA_URDF, KinematicArm
+from gfc.sim.arm import FINGER_OPEN, GRIPPER_LINKS, PANDA_URDF, KinematicArm
 from gfc.sim.objects import KINDS, create_body
 from gfc.sim.scene import TABLE_THICKNESS, TABLE_X, TABLE_Y, SceneSpec
 
@@ -121,8 +121,12 @@ class PlanningScene:
 
     def sync(self, arm_qs: dict[str, Array], object_poses: dict[str, Array],
              fingers: dict[str, float] | None = None) -> None:
+        """Arm joints, finger openings (each finger, m; open where not given) and object poses
+        from the live world. Collision queries then model each gripper at its synced opening:
+        a hand closed on what it holds is checked closed."""
         for arm, q in arm_qs.items():
-            self.arms[arm].set_q(q, (fingers or {}).get(arm, 0.04))
+            self.arms[arm].fingers = (fingers or {}).get(arm, FINGER_OPEN)
+            self.arms[arm].set_q(q)
         for name, X in object_poses.items():
             self.set_object_pose(name, X)
 

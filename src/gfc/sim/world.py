@@ -218,7 +218,11 @@ class World:
 
     # ------------------------------------------------------------------ planning scene
     def sync_planning(self) -> PlanningScene:
-        self.planning.sync({a: self.arm_q(a) for a in self.arms}, self.object_poses())
+        # a hand that holds something is checked at its opening, closed on what it holds; an
+        # empty hand open, as it approaches its next grasp
+        fingers = {a: self.finger_width(a) / 2 if self.held[a] is not None else FINGER_OPEN
+                   for a in self.arms}
+        self.planning.sync({a: self.arm_q(a) for a in self.arms}, self.object_poses(), fingers)
         return self.planning
 
     def query(self, arms: tuple[str, ...], extra_allow: tuple = (), margin: float = 0.0) -> Query:
