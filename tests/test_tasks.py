@@ -440,3 +440,40 @@ def test_projection_moves_read_only_nodes_only_when_asked() -> None:
     moved = polish(layout, samples, steps=400, reads=False)
     np.testing.assert_allclose(moved["u"], [[1.0]], atol=1e-3)
     np.testing.assert_allclose(moved["b"], [[1.0]], atol=1e-3)
+
+
+def test_ranking_checks_gripper_poses_against_the_reach_map() -> None:
+    """Every gripper pose near its arm's home pose passes; a hand-over grasp that puts the
+    receiving gripper 1.4 m from its arm fails, in that candidate only."""
+    from gfc.eval.planner import grippers_reachable
+    from gfc.sim.arm import HOME_Q
+    from gfc.sim.reach import fk_BE
+
+    task = load_task(task_path("hammer_place"))
+    ct = compile_task(task, make_task_scene(task.scene, 0), StubLibrary())
+    home = {a: np.asarray(X, dtype=float) @ fk_BE(HOME_Q) for a, X in ct.scene.arm_bases.items()}
+    samples = {n: np.zeros((2, ct.graph.nodes[n].dim)) for n in ct.graph.nodes
+               if ct.graph.nodes[n].observed is None}
+    for n in samples:
+        if samples[n].shape[1] == 9:
+            samples[n][:] = gm.pose_to_vec9(ct.scene.object("hammer").X_WO)
+    for bs in ct.bindings:
+        for b in bs:
+            if not b.action:
+                continue
+            X_WE = home[b.call.arm]
+            if b.call.skill in ("pick", "regrasp"):
+                X_WO = ct.node_pose(b.nodes["pre_obj"], samples)
+                samples[b.action][:] = gm.pose_to_vec9(gm.inverse(X_WO) @ X_WE)
+            elif b.call.skill == "move":
+                samples[b.action][:] = gm.pose_to_vec9(X_WE)
+            if "effect_ee" in b.nodes and b.nodes["effect_ee"] in samples:
+                samples[b.nodes["effect_ee"]][:] = gm.pose_to_vec9(X_WE)
+    assert grippers_reachable(ct, samples).tolist() == [True, True]
+    reg = next(b for bs in ct.bindings for b in bs if b.call.skill == "regrasp")
+    X_WO = ct.node_pose(reg.nodes["pre_obj"], samples)[1]
+    X_B = np.asarray(ct.scene.arm_bases[reg.call.arm], dtype=float)
+    far = home[reg.call.arm].copy()                       # same rotation, 1.4 m out in B
+    far[:3, 3] = (X_B @ np.array([1.4, 0.0, 0.3, 1.0]))[:3]
+    samples[str(reg.action)][1] = gm.pose_to_vec9(gm.inverse(X_WO) @ far)
+    assert grippers_reachable(ct, samples).tolist() == [True, False]

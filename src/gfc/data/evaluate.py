@@ -8,10 +8,11 @@ values and its action (and effects) sampled by the GFC sampler on a one-factor g
 action is executed in the simulator and its outcome recorded. Trials whose setup fails are
 counted apart (``setup_failed``) and not as trials of the model.
 
-ReGrasp's model sees the giving gripper (pre node ``other_ee``); as the planner's factors do,
+ReGrasp's model sees the giving gripper (pre node ``other_ee``); as the planner's checks do,
 the first of ``REGRASP_CANDIDATES`` candidates whose gripper boxes are clear of the giving
-gripper's (:func:`gfc.skills.regrasp.grippers_clear`) and whose wrist the receiver reaches
-(:func:`gfc.tasks.compile.wrist_within_reach`) is executed (no simulator call; see
+gripper's (:func:`gfc.skills.regrasp.grippers_clear`), whose wrist the receiver reaches
+(:func:`gfc.tasks.compile.wrist_within_reach`) and whose grasp lies in the receiver's
+reachability map (:mod:`gfc.sim.reach`) is executed (no simulator call; see
 :func:`choose_regrasp`).
 """
 
@@ -97,9 +98,13 @@ def condition_and_sample(model: Any, entry: LibraryEntry, observed: dict[str, Ar
 
 
 def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndarray) -> int:
-    """The candidate grasp a hand-over executes, by geometry alone (as the planner's factors
-    judge it): the first whose open gripper keeps clear of the giver's and whose wrist the
-    receiver reaches, else the first clear one, else the first."""
+    """The candidate grasp a hand-over executes, by geometry alone (as the planner's checks
+    judge it): the first whose open gripper keeps clear of the giver's, whose wrist the
+    receiver reaches, and whose grasp and pre-grasp lie in the receiver's reachability map
+    (:mod:`gfc.sim.reach`); failing that, the first clear one within the wrist's reach, the
+    first clear one, the first."""
+    from gfc.sim.reach import reachable_BE
+    from gfc.skills.motion import APPROACH
     from gfc.skills.regrasp import grippers_clear
     from gfc.tasks.compile import wrist_within_reach
 
@@ -107,7 +112,10 @@ def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndar
     clear = [i for i in range(len(actions)) if grippers_clear(X_WE[i], X_WE_giver)]
     X_BW = gm.inverse(X_WB)
     reach = [i for i in clear if wrist_within_reach(X_BW @ X_WE[i])]
-    return (reach or clear or [0])[0]
+    X_BE = X_BW @ X_WE
+    mapped = reachable_BE(X_BE) & reachable_BE(X_BE @ gm.make((0.0, 0.0, -APPROACH)))
+    in_map = [i for i in reach if mapped[i]]
+    return (in_map or reach or clear or [0])[0]
 
 
 def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: int, *,

@@ -177,6 +177,40 @@ def placements_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> 
     return ok
 
 
+def grippers_reachable(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> np.ndarray:
+    """(N,) bool: every gripper pose the executors will ask IK for lies in a cell of its
+    arm's reachability map (:mod:`gfc.sim.reach`; kinematics only, no simulator): a Pick's or
+    ReGrasp's grasp on the object node it reads and its pre-grasp stand-off, a Move's target,
+    a Place's release pose (its gripper node) and the pre-place pose above it."""
+    from gfc.sim.reach import reachable_BE
+    from gfc.skills.motion import APPROACH
+    from gfc.skills.place import PRE_PLACE
+
+    n = next(iter(samples.values())).shape[0]
+    ok = np.ones(n, dtype=bool)
+    for bs in compiled.bindings:
+        for b in bs:
+            skill = b.call.skill
+            if skill not in ("pick", "regrasp", "move", "place") or not b.action:
+                continue
+            X_BW = gm.inverse(np.asarray(compiled.scene.arm_bases[b.call.arm], dtype=float))
+            if skill in ("pick", "regrasp"):
+                X_WE = np.broadcast_to(compiled.node_pose(b.nodes["pre_obj"], samples),
+                                       (n, 4, 4)) @ gm.vec9_to_pose(samples[b.action])
+                poses = [X_WE, X_WE @ gm.make((0.0, 0.0, -APPROACH))]
+            elif skill == "move":                    # the action is X_WE
+                poses = [gm.vec9_to_pose(samples[b.action])]
+            else:
+                X_WE = np.array(np.broadcast_to(
+                    compiled.node_pose(b.nodes["effect_ee"], samples), (n, 4, 4)))
+                pre = X_WE.copy()
+                pre[:, 2, 3] += PRE_PLACE
+                poses = [X_WE, pre]
+            for X in poses:
+                ok &= reachable_BE(X_BW @ X)
+    return ok
+
+
 #: most projection steps per plan (it stops early once every candidate has settled). At 120
 #: the Pot carry's rigid ties were still unmet in most candidates: Pot Reorientation, 20
 #: trials, 45% / 75% (top-1 / top-5) at 120 steps against 60% / 95% at 400
@@ -215,9 +249,11 @@ class GFCPlanner:
         clear = handovers_clear(compiled, res.samples)
         placeable = placements_clear(compiled, res.samples)
         met = constraints_met(layout, res.samples)
+        reach = grippers_reachable(compiled, res.samples)
         # goal satisfaction first among the candidates that fail fewest of the geometric
-        # checks: meeting grippers clear, placing grippers clear of the table, constraints met
-        failed = (~clear).astype(int) + (~placeable) + (~met)
+        # checks: meeting grippers clear, placing grippers clear of the table, constraints
+        # met, gripper poses in the arms' reach
+        failed = (~clear).astype(int) + (~placeable) + (~met) + (~reach)
         # among equally good candidates (goal met, or equal goal energy) the one the skill
         # models find most typical of their data
         typical = denoising_errors(layout, res.samples, seed=seed)
@@ -231,4 +267,5 @@ class GFCPlanner:
                     {"sampler": self.sampler, "steps": self.steps, "polish_steps":
                      self.polish_steps, "handovers_clear": int(clear.sum()),
                      "placements_clear": int(placeable.sum()),
-                     "constraints_met": int(met.sum()), **self.options})
+                     "constraints_met": int(met.sum()), "reachable": int(reach.sum()),
+                     **self.options})
