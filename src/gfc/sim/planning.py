@@ -148,7 +148,10 @@ class PlanningScene:
             moving = [self.arms[a].body for a in query.arms]
             moving += [self.objects[c.obj] for c in query.carry.values()]
             moving_set = set(moving)
-            carried = {self.objects[c.obj]: self.arms[a].body for a, c in query.carry.items()}
+            # each carried object and the arms that hold it (both, in a two-handed carry)
+            carried: dict[int, set[int]] = {}
+            for a, c in query.carry.items():
+                carried.setdefault(self.objects[c.obj], set()).add(self.arms[a].body)
             out: list[Contact] = []
             seen: set[tuple[int, int, int, int]] = set()
             for body in moving:
@@ -182,11 +185,11 @@ class PlanningScene:
         name = self.names.get(body, str(body))
         return f"{name}:{link}" if name in self.arms else name
 
-    def _allowed(self, a: int, la: int, b: int, lb: int, carried: dict[int, int],
+    def _allowed(self, a: int, la: int, b: int, lb: int, carried: dict[int, set[int]],
                  query: Query) -> bool:
         for x, lx, y, ly in ((a, la, b, lb), (b, lb, a, la)):
             # a gripper touching what it holds
-            if x in carried and carried[x] == y and ly in GRIPPER_LINKS:
+            if x in carried and y in carried[x] and ly in GRIPPER_LINKS:
                 return True
             # an arm's base on the table
             if y == self.table and self.names.get(x) in self.arms and lx in (-1, 0):
