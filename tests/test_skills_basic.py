@@ -161,3 +161,20 @@ def test_regrasp_blocked_is_type2():
         assert Move.execute(w, "left", X_BE).ok
         o = ReGrasp.execute(w, "right", "hammer", HAMMER_TAIL)
         assert o.status is Status.TYPE2, o
+
+
+def test_collision_checks_model_a_holding_hand_closed(cube_world):
+    """A hand that holds something is checked at its opening, closed on what it holds; an
+    empty hand open. Placed 2 cm off the box's centre, towards a wall, the cube's fingers
+    clear the wall closed (success); checked fully open, a finger would be in the wall and
+    the descent blocked (type 2), as it was when every hand was checked open."""
+    from gfc.sim.arm import FINGER_OPEN
+
+    w = cube_world
+    assert w.sync_planning().arms["left"].fingers == FINGER_OPEN
+    assert Pick.execute(w, "left", "cube", CUBE_TOP).ok
+    kin = w.sync_planning().arms["left"]
+    assert abs(kin.fingers - w.finger_width("left") / 2) < 1e-9 and kin.fingers < 0.03
+    o = Place.execute(w, "left", "cube", "box", gm.make((0.0, 0.02, 0.0235)))
+    assert o.ok, o
+    assert w.sync_planning().arms["left"].fingers == FINGER_OPEN
