@@ -286,11 +286,18 @@ def eval_skills(lib: SkillLibrary, trials: int, seed: int, out_dir: str | Path, 
                                          initializer=_init_worker) as pool:
                     futs = [pool.submit(_evaluate_in_worker, str(lib.root), e.name, trials,
                                         seed, sampler, steps, opts) for e in todo]
+                    failed: list[BaseException] = []
                     for f in as_completed(futs):
+                        exc = f.exception()
+                        if exc is not None:     # the other models' rows are still kept
+                            failed.append(exc)
+                            continue
                         row = f.result()
                         record(row, fh)
                         bar.update(trials)
                         bar.set_postfix_str(f"{row['model']} {row['successes']}/{row['trials']}")
+                    if failed:
+                        raise failed[0]
     finally:
         bar.close()
     rows = [done[e.name] for e in entries]
