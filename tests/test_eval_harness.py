@@ -73,6 +73,15 @@ def test_two_trial_evaluation_end_to_end_and_resume(tmp_path: Path) -> None:
     assert calls == [2] and summary["trials"] == 3
     lines = (tmp_path / "trials.jsonl").read_text().splitlines()
     assert len(lines) == 3
+    # a line cut by an interruption: the next trial's record starts on a line of its own
+    with (tmp_path / "trials.jsonl").open("a") as fh:
+        fh.write('{"trial": 3, "conf')
+    calls.clear()
+    summary = evaluate(cfg, trials=4, seed=0, out=tmp_path, run=run, progress=False)
+    assert calls == [3] and summary["trials"] == 4
+    calls.clear()
+    assert evaluate(cfg, trials=4, seed=0, out=tmp_path, run=run, progress=False)["trials"] == 4
+    assert calls == []
 
 
 def test_failure_table_counts_the_judged_execution() -> None:

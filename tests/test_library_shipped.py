@@ -92,8 +92,8 @@ def test_eval_skills_writes_skills_json(tmp_path: Path):
 @pytest.mark.slow
 def test_eval_skills_workers_and_resume(tmp_path: Path, monkeypatch):
     """Two worker processes write every model's row; run again with the same settings, the
-    finished models are read back from skills.jsonl, not evaluated again; other settings (a
-    new seed) evaluate afresh."""
+    finished models are read back from skills.jsonl (past a cut line and a foreign one), not
+    evaluated again; other settings (a new seed) evaluate afresh."""
     from gfc.data import evaluate
 
     args = ["eval-skills", "--trials", "1", "--models", "pick_cube", "push_cube",
@@ -102,6 +102,9 @@ def test_eval_skills_workers_and_resume(tmp_path: Path, monkeypatch):
     first = json.loads((tmp_path / "skills.json").read_text())
     assert [r["model"] for r in first["skills"]] == ["pick_cube", "push_cube"]
     assert len((tmp_path / "skills.jsonl").read_text().splitlines()) == 2
+
+    with (tmp_path / "skills.jsonl").open("a") as fh:  # a cut line and a foreign one
+        fh.write('[1, 2]\n{"settings": "x", "row"')
 
     calls: list[str] = []
 
@@ -116,6 +119,9 @@ def test_eval_skills_workers_and_resume(tmp_path: Path, monkeypatch):
     assert again["skills"] == first["skills"]
     assert main([*args[:-4], "--workers", "1", "--seed", "1", "--out", str(tmp_path)]) == 0
     assert calls == ["pick_cube", "push_cube"]
+    # the rows appended after the cut line are whole lines, read back in their turn
+    monkeypatch.setattr(evaluate, "evaluate_model", lambda *a, **k: pytest.fail("re-run"))
+    assert main([*args[:-4], "--workers", "1", "--seed", "1", "--out", str(tmp_path)]) == 0
 
 
 def test_eval_skills_rejects_zero_workers(tmp_path: Path, capsys):

@@ -211,12 +211,6 @@ def _settings_key(lib: SkillLibrary, trials: int, seed: int, sampler: str, steps
                        "sampler": sampler, "steps": steps, "options": options}, sort_keys=True)
 
 
-def _init_worker() -> None:
-    from gfc.data.collect import _init_worker as init
-
-    init()
-
-
 def _evaluate_in_worker(root: str, name: str, trials: int, seed: int, sampler: str, steps: int,
                         options: dict[str, Any]) -> dict[str, Any]:
     from gfc.data.library import load_library
@@ -236,8 +230,9 @@ def _read_rows(path: Path, key: str) -> dict[str, dict[str, Any]]:
             rec = json.loads(line)
         except json.JSONDecodeError:
             continue  # a line cut by an interruption: that model is simply run again
-        if rec.get("settings") == key:
-            rows[rec["row"]["model"]] = rec["row"]
+        row = rec.get("row") if isinstance(rec, dict) else None
+        if isinstance(row, dict) and rec.get("settings") == key and "model" in row:
+            rows[row["model"]] = row
     return rows
 
 
@@ -273,6 +268,8 @@ def eval_skills(lib: SkillLibrary, trials: int, seed: int, out_dir: str | Path, 
 
     try:
         with log.open("a") as fh:
+            if log.stat().st_size and not log.read_bytes().endswith(b"\n"):
+                fh.write("\n")  # after a line cut by an interruption, start a fresh one
             if workers == 1 or len(todo) <= 1:
                 for e in todo:
                     record(evaluate_model(lib, e, trials, seed, sampler=sampler, steps=steps,
@@ -280,6 +277,8 @@ def eval_skills(lib: SkillLibrary, trials: int, seed: int, out_dir: str | Path, 
             else:
                 from concurrent.futures import ProcessPoolExecutor, as_completed
                 from multiprocessing import get_context
+
+                from gfc.data.collect import _init_worker  # one thread each, OMPL quiet
 
                 with ProcessPoolExecutor(max_workers=min(workers, len(todo)),
                                          mp_context=get_context("spawn"),

@@ -223,6 +223,8 @@ def evaluate(cfg: TrialConfig, *, trials: int, seed: int, out: Path, workers: in
     bar = tqdm(total=trials, initial=trials - len(todo), desc=f"eval {cfg.task}",
                disable=not progress)
     with log.open("a") as fh:
+        if log.stat().st_size and not log.read_bytes().endswith(b"\n"):
+            fh.write("\n")  # after a line cut by an interruption, start a fresh one
         if todo:
             if run is not None:
                 results: Iterator[dict[str, Any]] = run(todo)
