@@ -91,7 +91,11 @@ def plan_joint_path(ps: PlanningScene, arm: str, q_start: Array, q_goal: Array, 
             STATS.solved += 1
             return PlanResult([q_start, q_goal])
         ob, og, ou = _ompl()
+        # re-seeding per query keeps each query's planner reproducible; OMPL reports every
+        # re-seed after the first as an error ("already started"), which is expected here
+        ou.setLogLevel(ou.LogLevel.LOG_NONE)
         ou.RNG.setSeed(int(seed) + 1)
+        ou.setLogLevel(ou.LogLevel.LOG_ERROR)
         space = ob.RealVectorStateSpace(7)
         bounds = ob.RealVectorBounds(7)
         for i in range(7):
