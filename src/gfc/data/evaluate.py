@@ -104,7 +104,7 @@ def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndar
     (:mod:`gfc.sim.reach`); failing that, the first clear one within the wrist's reach, the
     first clear one, the first."""
     from gfc.sim.reach import reachable_BE
-    from gfc.skills.motion import APPROACH
+    from gfc.skills.motion import APPROACH, backed_off
     from gfc.skills.regrasp import grippers_clear
     from gfc.tasks.compile import wrist_within_reach
 
@@ -113,7 +113,7 @@ def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndar
     X_BW = gm.inverse(X_WB)
     reach = [i for i in clear if wrist_within_reach(X_BW @ X_WE[i])]
     X_BE = X_BW @ X_WE
-    mapped = reachable_BE(X_BE) & reachable_BE(X_BE @ gm.make((0.0, 0.0, -APPROACH)))
+    mapped = reachable_BE(X_BE) & reachable_BE(backed_off(X_BE, APPROACH))
     in_map = [i for i in reach if mapped[i]]
     return (in_map or reach or clear or [0])[0]
 
@@ -222,15 +222,11 @@ def _evaluate_in_worker(root: str, name: str, trials: int, seed: int, sampler: s
 
 
 def _read_rows(path: Path, key: str) -> dict[str, dict[str, Any]]:
+    from gfc.data.store import read_jsonl
+
     rows: dict[str, dict[str, Any]] = {}
-    if not path.exists():
-        return rows
-    for line in path.read_text().splitlines():
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            continue  # a line cut by an interruption: that model is simply run again
-        row = rec.get("row") if isinstance(rec, dict) else None
+    for rec in read_jsonl(path):
+        row = rec.get("row")
         if isinstance(row, dict) and rec.get("settings") == key and "model" in row:
             rows[row["model"]] = row
     return rows
@@ -267,9 +263,9 @@ def eval_skills(lib: SkillLibrary, trials: int, seed: int, out_dir: str | Path, 
         done[row["model"]] = row
 
     try:
-        with log.open("a") as fh:
-            if log.stat().st_size and not log.read_bytes().endswith(b"\n"):
-                fh.write("\n")  # after a line cut by an interruption, start a fresh one
+        from gfc.data.store import open_jsonl_append
+
+        with open_jsonl_append(log) as fh:
             if workers == 1 or len(todo) <= 1:
                 for e in todo:
                     record(evaluate_model(lib, e, trials, seed, sampler=sampler, steps=steps,

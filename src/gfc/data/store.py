@@ -21,9 +21,10 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -35,6 +36,35 @@ MANIFEST = "manifest.json"
 
 
 atomic_write = atomic_write_bytes  # one implementation of atomic writes in the package
+
+
+def read_jsonl(path: Path) -> Iterator[dict[str, Any]]:
+    """The JSON objects of an append-only log, one per line (none if there is no file). A
+    line cut by an interruption, or one that is not an object, is skipped: what it recorded
+    is simply done again."""
+    if not path.exists():
+        return
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(rec, dict):
+            yield rec
+
+
+def open_jsonl_append(path: Path) -> IO[str]:
+    """An append-only log opened for appending. After a line cut by an interruption it starts
+    a fresh line, so the next record is not glued to the cut one (and lost with it)."""
+    cut = False
+    if path.exists() and path.stat().st_size:
+        with path.open("rb") as fh:
+            fh.seek(-1, 2)
+            cut = fh.read(1) != b"\n"
+    fh = path.open("a")
+    if cut:
+        fh.write("\n")
+    return fh
 
 
 def sha256(data: bytes) -> str:

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from gfc.data.store import open_jsonl_append, read_jsonl
 from gfc.errors import GFCError
 from gfc.eval.execute import Execution, execute_plan
 from gfc.eval.planner import Plan, Planner
@@ -198,17 +199,7 @@ def _run_one(args: tuple[int, int]) -> dict[str, Any]:
 
 
 def _read_done(path: Path, cfg: TrialConfig) -> dict[int, dict[str, Any]]:
-    done: dict[int, dict[str, Any]] = {}
-    if not path.exists():
-        return done
-    for line in path.read_text().splitlines():
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            continue  # a line cut by an interruption is simply run again
-        if rec.get("config") == cfg.key():
-            done[int(rec["trial"])] = rec
-    return done
+    return {int(rec["trial"]): rec for rec in read_jsonl(path) if rec.get("config") == cfg.key()}
 
 
 def evaluate(cfg: TrialConfig, *, trials: int, seed: int, out: Path, workers: int = 1,
@@ -222,9 +213,7 @@ def evaluate(cfg: TrialConfig, *, trials: int, seed: int, out: Path, workers: in
     todo = [(i, trial_seed(seed, i)) for i in range(trials) if i not in done]
     bar = tqdm(total=trials, initial=trials - len(todo), desc=f"eval {cfg.task}",
                disable=not progress)
-    with log.open("a") as fh:
-        if log.stat().st_size and not log.read_bytes().endswith(b"\n"):
-            fh.write("\n")  # after a line cut by an interruption, start a fresh one
+    with open_jsonl_append(log) as fh:
         if todo:
             if run is not None:
                 results: Iterator[dict[str, Any]] = run(todo)

@@ -183,7 +183,7 @@ def grippers_reachable(compiled: CompiledTask, samples: dict[str, np.ndarray]) -
     ReGrasp's grasp on the object node it reads and its pre-grasp stand-off, a Move's target,
     a Place's release pose (its gripper node) and the pre-place pose above it."""
     from gfc.sim.reach import reachable_BE
-    from gfc.skills.motion import APPROACH
+    from gfc.skills.motion import APPROACH, backed_off
     from gfc.skills.place import PRE_PLACE
 
     n = next(iter(samples.values())).shape[0]
@@ -197,7 +197,7 @@ def grippers_reachable(compiled: CompiledTask, samples: dict[str, np.ndarray]) -
             if skill in ("pick", "regrasp"):
                 X_WE = np.broadcast_to(compiled.node_pose(b.nodes["pre_obj"], samples),
                                        (n, 4, 4)) @ gm.vec9_to_pose(samples[b.action])
-                poses = [X_WE, X_WE @ gm.make((0.0, 0.0, -APPROACH))]
+                poses = [X_WE, backed_off(X_WE, APPROACH)]
             elif skill == "move":                    # the action is X_WE
                 poses = [gm.vec9_to_pose(samples[b.action])]
             else:

@@ -95,6 +95,17 @@ def sphere_directions(n: int) -> Array:
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
 
 
+def cells(X_BE: Array, directions: Array) -> tuple[Array, Array]:
+    """Voxel indices (..., 3) and direction indices (...) of gripper poses; voxels outside the
+    map are -1."""
+    X_BE = np.asarray(X_BE, dtype=float)
+    v = np.floor((X_BE[..., :3, 3] - LOW) / CELL).astype(int)
+    inside = np.all((v >= 0) & (v < np.array(SHAPE)), axis=-1)
+    v = np.where(inside[..., None], v, -1)
+    d = np.argmax(X_BE[..., :3, 2] @ directions.T, axis=-1)
+    return v, d
+
+
 @dataclass(frozen=True)
 class ReachMap:
     counts: Array        # SHAPE + (DIRECTIONS,), uint8: samples per cell (saturating)
@@ -102,19 +113,9 @@ class ReachMap:
     samples: int = 0     # the configurations it was built from, and their seed
     seed: int = 0
 
-    def cells(self, X_BE: Array) -> tuple[Array, Array]:
-        """Voxel indices (..., 3) and direction indices (...) of gripper poses; voxels outside
-        the map are -1."""
-        X_BE = np.asarray(X_BE, dtype=float)
-        v = np.floor((X_BE[..., :3, 3] - LOW) / CELL).astype(int)
-        inside = np.all((v >= 0) & (v < np.array(SHAPE)), axis=-1)
-        v = np.where(inside[..., None], v, -1)
-        d = np.argmax(X_BE[..., :3, 2] @ self.directions.T, axis=-1)
-        return v, d
-
     def reachable(self, X_BE: Array) -> Array:
         """Whether the arm reached each pose's cell (bool, one per pose)."""
-        v, d = self.cells(X_BE)
+        v, d = cells(X_BE, self.directions)
         ok = v[..., 0] >= 0
         vi = np.where(ok[..., None], v, 0)
         hit = self.counts[vi[..., 0], vi[..., 1], vi[..., 2], d] > 0
@@ -134,11 +135,10 @@ def build_reach_map(samples: int | None = None, seed: int | None = None, batch: 
     dirs = sphere_directions(DIRECTIONS)
     counts = np.zeros((*SHAPE, DIRECTIONS), dtype=np.int64)
     lo, hi = Q_LOW + Q_MARGIN, Q_HIGH - Q_MARGIN
-    empty = ReachMap(np.zeros(1, dtype=np.uint8), dirs)
     for start in tqdm(range(0, samples, batch), desc="reach map", unit="batch",
                       disable=not progress):
         q = rng.uniform(lo, hi, (min(batch, samples - start), 7))
-        v, d = empty.cells(fk_BE(q))
+        v, d = cells(fk_BE(q), dirs)
         ok = v[:, 0] >= 0
         flat = np.ravel_multi_index((*v[ok].T, d[ok]), counts.shape)
         counts.ravel()[:] += np.bincount(flat, minlength=counts.size)
