@@ -345,6 +345,48 @@ def test_grasp_off_the_hammer_handle_violates_the_hold() -> None:
     assert _e(holding, shallow) > CONSTRAINT_TOL
 
 
+def test_grasp_hold_keeps_the_part_centred_between_the_fingers() -> None:
+    """The part a grasp closes on lies centred between the fingers: a top grasp on the hammer's
+    handle 5 mm off its centre line along the closing axis costs nothing, 15 mm off it costs
+    the squared excess over GRASP_CENTRE_TOL (the handle still clear of the fingers and deep in
+    the gap), and a shift along the handle or the approach axis changes nothing."""
+    from gfc.geometry import POS_SCALE
+    from gfc.sim.objects import KINDS
+    from gfc.tasks.compile import GRASP_CENTRE_TOL, grasp_clear
+
+    holding = grasp_clear("hammer")
+    assert GRASP_CENTRE_TOL == 0.01
+    down = gm.rot_x(np.pi)               # top-down: E's y (closing) along -y of O, across it
+    handle_y = float(KINDS["hammer"].part_pose_O(KINDS["hammer"].parts[0])[1, 3])
+    assert _e(holding, gm.make((-0.1, handle_y + 0.005, 0.0), down)) == 0.0
+    off = _e(holding, gm.make((-0.1, handle_y + 0.015, 0.0), down))
+    assert off == pytest.approx(((0.015 - GRASP_CENTRE_TOL) / POS_SCALE) ** 2, rel=1e-9)
+    assert _e(holding, gm.make((-0.05, handle_y + 0.015, -0.005), down)) == pytest.approx(off)
+    holding.centre_tol = None
+    assert _e(holding, gm.make((-0.1, handle_y + 0.015, 0.0), down)) == 0.0
+
+
+def test_grasp_below_keeps_the_hand_under_the_struck_top() -> None:
+    """GraspBelow on X_OG: a side grasp on the nail's shaft, its hand and fingers below the
+    nail's top, costs nothing; the same grasp raised until the hand's top passes the top by
+    2 cm costs exactly that excess squared; a top-down grasp at the head costs more still."""
+    from gfc.compose.spatial import GraspBelow
+    from gfc.geometry import POS_SCALE
+    from gfc.skills.regrasp import GRIPPER_BOXES_E
+
+    top = 0.132
+    e = GraspBelow(GRIPPER_BOXES_E[:3], top)
+    side = gm.rot_y(-np.pi / 2)          # approach along -x of O, E's x pointing up (O's z)
+    assert np.allclose(side[:3, 2], (-1, 0, 0)) and np.allclose(side[:3, 0], (0, 0, 1))
+    hand_half = GRIPPER_BOXES_E[0][1][0]  # the hand box's half extent along E's x
+    z_ok = top - hand_half - 0.01
+    assert _e(e, gm.make((-0.01, 0.0, z_ok), side)) == 0.0
+    raised = _e(e, gm.make((-0.01, 0.0, top - hand_half + 0.02), side))
+    assert raised == pytest.approx((0.02 / POS_SCALE) ** 2, rel=1e-9)
+    from gfc.skills.pick import top_grasp
+    assert _e(e, top_grasp(0.126)) > raised
+
+
 def test_footprint_inside_keeps_the_object_in_from_the_walls() -> None:
     """A cube in the small box (14 cm inside): free at the centre, turned or not; 4 cm off
     centre its side comes within 0.75 cm of the wall, short of the 2 cm slack; and the cost

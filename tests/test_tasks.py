@@ -63,6 +63,12 @@ def test_hammer_nail_graph_matches_the_design_example() -> None:
     assert deg["hammer^2"] == 3 and "hammer^2" in g.compensated_nodes()
     names = {f.name for f in g.spatial}
     assert {"hand-over apart @7", "strike aligned @10", "nail over brick @10"} <= names
+    # Strike's pre-condition on how the nail is held (the grasp of step 8's pick), and every
+    # pick's hand above the table at its grasp
+    below = next(f for f in g.spatial if f.name == "nail held below its top (left) @10")
+    nail_pick = next(f for f in g.temporal if f.name.startswith("8:pick(left, nail"))
+    assert below.nodes == (nail_pick.nodes[2],)
+    assert {f"hand above the table (left) @{k}" for k in (1, 3, 5, 8)} <= names
     # one model object per skill and object: the two hammer moves share one batched model
     moves = [f for f in g.temporal if ":move(" in f.name and "hammer" in f.name]
     assert len(moves) == 2 and moves[0].model is moves[1].model

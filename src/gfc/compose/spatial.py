@@ -429,12 +429,16 @@ class GraspClear(_PoseEnergy):
     def __init__(self, boxes_E: Sequence[tuple[Sequence[float], Sequence[float]]],
                  boxes_O: Sequence[tuple[object, Sequence[float]]], margin: float = 0.0,
                  hold_E: tuple[Sequence[float], Sequence[float]] | None = None,
-                 hold_depth: float = 0.0) -> None:
+                 hold_depth: float = 0.0, centre_tol: float | None = None) -> None:
         """``boxes_E``: (centre, half extents) axis-aligned in E; ``boxes_O``: (pose 4x4 in
         O, half extents). ``hold_E``: a box in E (the space between the fingers) that some
         part must reach into by at least ``hold_depth`` — the squared shortfall is added — so
-        that a grasp kept clear of the object still closes on it."""
+        that a grasp kept clear of the object still closes on it. ``centre_tol`` (with
+        ``hold_E``): the part that reaches deepest into the gap also lies centred between the
+        fingers: its centre line (the segment along its longest axis) passes within
+        ``centre_tol`` of E's origin along the closing axis y — the squared excess is added."""
         super().__init__()
+        self.centre_tol = None if centre_tol is None else float(centre_tol)
         f64 = torch.float64
         boxes = list(boxes_E) + ([hold_E] if hold_E is not None else [])
         self.n_clear = len(boxes_E)
@@ -494,9 +498,28 @@ class GraspClear(_PoseEnergy):
         if self.hold:
             # signed, so that a gap clear of every part is still drawn to the nearest one
             # (clamped, a grasp off the object had a constant shortfall and no gradient)
-            short = (self.hold_depth - signed[:, self.n_clear].max(dim=-1).values).clamp_min(0.0)
+            held, which = signed[:, self.n_clear].max(dim=-1)          # (N,), part index
+            short = (self.hold_depth - held).clamp_min(0.0)
             e = e + (short / POS_SCALE) ** 2
+            if self.centre_tol is not None:
+                e = e + self._off_centre(p, R, cb, Rb, hb, which)
         return e
+
+    def _off_centre(self, p: torch.Tensor, R: torch.Tensor, cb: torch.Tensor, Rb: torch.Tensor,
+                    hb: torch.Tensor, which: torch.Tensor) -> torch.Tensor:
+        """The squared excess over ``centre_tol`` of the held part's centre line's offset from E's
+        origin along the closing axis (the part ``which`` of each row)."""
+        N = p.shape[0]
+        rows = torch.arange(N)
+        pick = (rows, which) if cb.shape[0] == N else (torch.zeros_like(which), which)
+        c, Rp, h = cb[pick], Rb[pick], hb[pick]                 # (N, 3), (N, 3, 3), (N, 3)
+        k = h.argmax(dim=-1)                                    # the part's longest axis
+        a = Rp[rows, :, k]                                      # (N, 3) in O
+        hl = h[rows, k]
+        t = torch.maximum(torch.minimum(((p - c) * a).sum(-1), hl), -hl)
+        v = c + a * t[:, None] - p                              # E's origin to the centre line
+        off = (v * R[:, :, 1]).sum(-1).abs()                    # along E's y (closing), in O
+        return ((off - self.centre_tol).clamp_min(0.0) / POS_SCALE) ** 2
 
 
 def part_boxes_O(kind: object) -> list[tuple[object, tuple[float, float, float]]]:
@@ -568,3 +591,28 @@ class GripperAbove(_PoseEnergy):
         floor = (height[:, None] if height.ndim == 1 else height) + self.margin
         return (((floor - lowest).clamp_min(0.0) / POS_SCALE) ** 2).sum(-1)
 
+
+
+class GraspBelow(_PoseEnergy):
+    """A grasp X_OG (the node) whose gripper keeps every box (centre, half extents axis-aligned
+    in E) below ``height`` − ``margin`` along the object's own z: the squared excess of each
+    box's highest point, summed. Strike's pre-condition on how the struck object is held: a
+    hand at the nail's top, where the hammer's face comes down, leaves the strike no room."""
+
+    def __init__(self, boxes_E: Sequence[tuple[Sequence[float], Sequence[float]]],
+                 height: float, margin: float = 0.0) -> None:
+        super().__init__()
+        f64 = torch.float64
+        self.box_c = torch.tensor([list(c) for c, _ in boxes_E], dtype=f64)       # (K, 3)
+        self.box_h = torch.tensor([list(h) for _, h in boxes_E], dtype=f64)       # (K, 3)
+        self.height = float(height)
+        self.margin = float(margin)
+
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        ((p, R),) = poses                                   # E in O: (N, 3), (N, 3, 3)
+        dt = p.dtype
+        z_E = R[:, 2, :]                                    # O's z in E (row z of R_OE)
+        centre = p[:, 2:3] + z_E @ self.box_c.to(dt).T      # (N, K) box centres along O's z
+        highest = centre + z_E.abs() @ self.box_h.to(dt).T
+        return (((highest - (self.height - self.margin)).clamp_min(0.0) / POS_SCALE) ** 2
+                ).sum(-1)

@@ -24,6 +24,7 @@ from gfc.compose.analytic import QuadraticEnergy
 from gfc.compose.spatial import (
     FootprintInside,
     FootprintsApart,
+    GraspBelow,
     GraspClear,
     GripperAbove,
     GripperClear,
@@ -90,6 +91,13 @@ GRIPPER_MARGIN = 0.01     # m between a gripper and an object the other arm hold
 #: m from a placing hand's lowest point down to the surface: in the collected hammer places
 #: (table and box) that point was 0.6 mm under to 6.5 mm (median) over it
 HAND_ABOVE_MARGIN = 0.0
+#: m a picking hand's lowest point keeps above the table top (z = 0), as a placing hand does
+#: (and a little more: at 0, 4 of 10 nail picks reached in Hammer Nail put a finger on it)
+PICK_ABOVE_MARGIN = 0.005
+#: m below the struck object's top that the hand and fingers holding it keep (Strike's
+#: pre-condition; the wrist, 20 cm behind the grasp, is left to the gripper's clearance of the
+#: hammer: with it, a side grasp on the nail had a 1 cm band between the table and the top)
+STRUCK_BELOW_MARGIN = 0.0
 #: the shoulder (joint 2's axis) in the arm's base; the wrist, 0.21 m behind the grasp frame
 #: along its approach axis; and the farthest the wrist gets from the shoulder. In the collected
 #: data (3955 successful gripper poses of every Pick, Place and Move model) the grasp frame
@@ -467,6 +475,14 @@ class _Builder:
                 f"pre-grasp ({c.arm}) within reach @{c.step}", (b.nodes["effect_ee"],),
                 WithinReach(centre, REACH, (0.0, 0.0, WRIST_E[2] - APPROACH), REACH_INNER),
                 CW))
+        if c.skill == "pick" and b.action and "pre_obj" in b.nodes:
+            # the hand above the table top at the grasp, as at a place (a grasp low on an
+            # object that stands on the table put the hand into it)
+            from gfc.skills.regrasp import GRIPPER_BOXES_E
+
+            self.graph.spatial.append(SpatialFactor(
+                f"hand above the table ({c.arm}) @{c.step}", (b.nodes["pre_obj"], b.action),
+                GripperAbove(GRIPPER_BOXES_E, 0.0, PICK_ABOVE_MARGIN), CW))
         if c.skill in ("pick", "regrasp") and b.action:
             # the open hand and fingers clear of the grasped object's own parts, the gap
             # between the fingers on one of them: composed Pot grasps put a finger in the
@@ -585,6 +601,19 @@ class _Builder:
                     (b.nodes["effect_obj"],),
                     footprint_inside(self.scene, c.args["target"], kind), CONSTRAINT_WEIGHT))
         elif c.skill == "strike":
+            # the hand that holds the struck object keeps below its top, where the face comes
+            # down: of 20 Hammer Nail candidates (2 scenes), 14 held the nail from above at
+            # its head, and every one left the carry's ties and the alignment in conflict
+            struck = c.args["obj"]
+            top = float(KINDS[self.kinds[struck]].point_O("top")[2])
+            from gfc.skills.regrasp import GRIPPER_BOXES_E
+
+            for arm, held in self.holding.items():
+                grasp = self.grasp.get(arm)
+                if held == struck and grasp is not None:
+                    self.graph.spatial.append(SpatialFactor(
+                        f"{struck} held below its top ({arm}) @{c.step}", (grasp,),
+                        GraspBelow(GRIPPER_BOXES_E[:3], top, STRUCK_BELOW_MARGIN), CW))
             self.add_energy(f"strike aligned @{c.step}", strike_aligned(),
                             (self.cur[c.args["obj"]], self.cur[c.args["tool"]]), CW)
             self.add_energy(f"nail over brick @{c.step}", nail_over_brick(),
@@ -700,6 +729,11 @@ def pour_aligned(kind_dst: str, kind_src: str) -> PointOffset:
 FINGER_GAP_E = ((0.0, 0.0, -0.0195), (0.0145, 0.036, 0.0305))
 GRASP_HOLD_DEPTH = 0.015
 GRASP_HOLD_DEPTH_KIND = {"mug_pink": 0.010, "mug_green": 0.010}
+#: m off the middle between the fingers (along the closing axis) that a grasp may hold the
+#: centre line of the part it closes on. Hand-over grasps of Hammer Place were planned a median
+#: 2.8 cm across the handle: one finger touched first and the hand closed to 0-1.8 cm on an
+#: edge, and the hammer slipped when the giver let go
+GRASP_CENTRE_TOL = 0.01
 
 
 def grasp_clear(kind: str) -> GraspClear:
@@ -708,7 +742,8 @@ def grasp_clear(kind: str) -> GraspClear:
     from gfc.skills.regrasp import GRIPPER_BOXES_E
 
     return GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS[kind]), 0.0, hold_E=FINGER_GAP_E,
-                      hold_depth=GRASP_HOLD_DEPTH_KIND.get(kind, GRASP_HOLD_DEPTH))
+                      hold_depth=GRASP_HOLD_DEPTH_KIND.get(kind, GRASP_HOLD_DEPTH),
+                      centre_tol=GRASP_CENTRE_TOL)
 
 
 def footprint(kind: str) -> tuple[np.ndarray, np.ndarray]:
