@@ -59,3 +59,25 @@ def test_two_arm_carry_goes_to_the_planned_object_pose():
         assert scripted.pot_reorient_done(w)
         dp, _ = gm.pose_distance(w.object_pose("pot"), X_goal)
         assert dp < 0.03
+
+
+def test_parallel_moves_run_in_the_order_that_leaves_room():
+    """Two independent Moves of one step: the right arm's target is where the left hand still
+    is, so the left must go first, whichever order the plan lists them in."""
+    import numpy as np
+
+    from gfc import geometry as gm
+    from gfc.skills.move import Move, serial_order
+
+    with World(make_task_scene("hammer_place", 0), seed=0) as world:
+        down = gm.rot_x(np.pi)
+        here = gm.make((0.45, 0.0, 0.35), down)
+        assert Move.execute(world, "left", gm.inverse(world.X_WB["left"]) @ here).ok
+        targets = {"right": gm.make((0.45, 0.02, 0.35), down),
+                   "left": gm.make((0.45, 0.35, 0.35), down)}
+        assert serial_order(world, targets) == ("left", "right")
+        out = Move.execute_parallel(world, {a: gm.inverse(world.X_WB[a]) @ X
+                                            for a, X in targets.items()})
+        assert out.ok, out.reason
+        for a, X in targets.items():
+            assert gm.pose_distance(world.ee_pose(a), X)[0] < 0.01

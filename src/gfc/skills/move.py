@@ -85,7 +85,7 @@ class Move(Skill):
             shared = len(arms) == 2 and len(objs) == 2 and len(set(objs.values())) == 1
             if not shared:
                 # independent: one after the other, each avoiding the other's current pose
-                for a in arms:
+                for a in serial_order(world, X_WE):
                     q = solve_target(world, a, X_WE[a], world.query((a,)), f"{a} move")
                     transit(world, a, q, world.query((a,)), f"{a} move")
                 return ""
@@ -102,6 +102,34 @@ class Move(Skill):
             return ""
 
         return run_guarded("move", world, body)
+
+
+def serial_order(world: World, X_WE: dict[str, Array]) -> tuple[str, ...]:
+    """The order in which two independent Moves of one step run, one after the other.
+
+    A plan says that both happen in the step, not which goes first; where one arm's target
+    lies where the other arm (or what it holds) still is, only one order can work (Hammer
+    Nail's nail carried under the hammer that waits at the hand-over). The first order in
+    which each arm has a collision-free IK solution for its target, with the other arm where
+    it will be by then (the first at its target when the second moves), else the order given.
+    Paths are not planned here: the executed transits still judge those.
+    """
+    arms = tuple(X_WE)
+    if len(arms) != 2:
+        return arms
+    try:
+        for first, second in (arms, arms[::-1]):
+            ps = world.sync_planning()
+            query = world.query((first,))
+            q = world.ik(first, X_WE[first], query)
+            if q is None:
+                continue
+            ps.set_config({first: q}, query)
+            if world.ik(second, X_WE[second], world.query((second,))) is not None:
+                return first, second
+        return arms
+    finally:
+        world.sync_planning()
 
 
 def carry_dual(world: World, arms: tuple[str, str], X_WO_goal: Array, step: float = 0.01,
