@@ -483,3 +483,38 @@ def test_ranking_checks_gripper_poses_against_the_reach_map() -> None:
     far[:3, 3] = (X_B @ np.array([1.4, 0.0, 0.3, 1.0]))[:3]
     samples[str(reg.action)][1] = gm.pose_to_vec9(gm.inverse(X_WO) @ far)
     assert grippers_reachable(ct, samples).tolist() == [True, False]
+
+
+def test_reseat_moves_a_placement_out_of_a_box() -> None:
+    """A lid placed on the table right on top of the hammer's box (as the projection can leave
+    it, pushed back from two sides) is moved by the reseat to where its clearance factors hold
+    better, with the placed lid and the releasing gripper following; a placement already clear
+    stays."""
+    from gfc.eval.planner import _terms_energy, reseat_table_places
+
+    task = load_task(task_path("hammer_nail"))
+    scene = make_task_scene(task.scene, 0)
+    ct = compile_task(task, scene, StubLibrary())
+    layout = ct.graph.compile()
+    place = next(b for bs in ct.bindings for b in bs
+                 if b.call.skill == "place" and b.call.args["obj"] == "lid")
+    res = sample_plan(ct.graph, 2, sampler="sde", steps=10, seed=0)
+    samples = {n: a.copy() for n, a in res.samples.items()}
+    X_box = scene.object("box1").X_WO
+    lid_on_box = gm.make(gm.position(X_box) * np.array([1, 1, 0]) + np.array([0, 0, 0.006]))
+    samples[place.action][0] = gm.pose_to_vec9(lid_on_box)
+    clear_spot = gm.make((0.28, -0.02, 0.006))     # between the arms, clear of everything
+    samples[place.action][1] = gm.pose_to_vec9(clear_spot)
+    terms = [t for t in layout.spatial if t.name.startswith("lid clear of ")
+             and t.name.endswith(f"@{place.call.step}")]
+    from gfc.eval.planner import _full
+    before, bad = _terms_energy(terms, _full(layout, samples))
+    assert bad.tolist() == [True, False]
+    out, moved = reseat_table_places(ct, layout, samples, seed=0)
+    after, _ = _terms_energy(terms, _full(layout, out))
+    assert moved == 1
+    assert float(after[0]) < float(before[0]) / 10
+    np.testing.assert_array_equal(out[place.action][1], samples[place.action][1])
+    np.testing.assert_allclose(out[place.nodes["effect_obj"]][0], out[place.action][0])
+    X_new = gm.vec9_to_pose(out[place.action][0])
+    assert abs(X_new[2, 3] - 0.006) < 1e-9 and X_new[2, 2] > 1 - 1e-9   # still flat on the table

@@ -211,6 +211,87 @@ def grippers_reachable(compiled: CompiledTask, samples: dict[str, np.ndarray]) -
     return ok
 
 
+#: table placements tried, per candidate, for a placement the projection left overlapping
+#: another object, and how far from where it was (m, in x and y; any yaw)
+RESEAT_TRIES = 256
+RESEAT_RANGE = 0.3
+
+
+def _terms_energy(terms: list[Any], x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The summed energy of ``terms`` per row of the full vector x, and whether any of them is
+    violated (above CONSTRAINT_TOL)."""
+    es = torch.stack([t.energy.energy(x[:, t.idx]).detach() for t in terms])
+    return es.sum(0), (es > CONSTRAINT_TOL).any(0)
+
+
+def reseat_table_places(compiled: CompiledTask, layout: Layout, samples: dict[str, np.ndarray],
+                        *, seed: int = 0) -> tuple[dict[str, np.ndarray], int]:
+    """Move placements on the table that the projection left overlapping other objects to the
+    free spot nearby that overlaps least. The projection only descends: a lid pressed
+    between two boxes is pushed back by both and stays (Hammer Nail: 13 of 30 top-5
+    candidates, 6 scenes, kept the lid 1–7 cm inside a box or the nail). For each such
+    candidate RESEAT_TRIES placements — the object shifted by up to RESEAT_RANGE in x and y
+    and turned about the vertical — are scored by the placement's clearance factors (the other
+    objects and the arms' bases, none of which move); the best replaces it if it is better,
+    together with the placed object and the releasing gripper at its grasp. Returns the
+    samples and how many placements moved; the caller projects again. No simulator."""
+    out = {n: a.copy() for n, a in samples.items()}
+    xf = _full(layout, out)
+    gen = torch.Generator().manual_seed(int(seed))
+    moved = 0
+    by_name = {f.name: f for f in compiled.graph.spatial}
+    for bs in compiled.bindings:
+        for b in bs:
+            c = b.call
+            if c.skill != "place" or c.args.get("target") != "table" or not b.action \
+                    or b.action not in out:
+                continue
+            obj, tag = c.args["obj"], f"@{c.step}"
+            terms = [t for t in layout.spatial if not t.goal and t.weight >= CONSTRAINT_WEIGHT
+                     and t.name.startswith(f"{obj} clear of ") and t.name.endswith(tag)]
+            if not terms:
+                continue
+            reach = [t for t in layout.spatial if t.name == f"ee({c.arm}) within reach {tag}"]
+            sl = layout.slices[b.action]
+            _, bad = _terms_energy(terms, xf)
+            release = by_name.get(f"released {obj} ({c.arm}) {tag}")
+            for i in torch.nonzero(bad).flatten().tolist():
+                v = xf[i, sl].clone()                                  # (9,) the action X_WO
+                trial = v.repeat(RESEAT_TRIES, 1)
+                shift = (torch.rand(RESEAT_TRIES - 1, 2, generator=gen, dtype=v.dtype) * 2 - 1
+                         ) * RESEAT_RANGE / gm.POS_SCALE
+                trial[1:, :2] += shift
+                yaw = (torch.rand(RESEAT_TRIES - 1, generator=gen, dtype=v.dtype) * 2 - 1) * np.pi
+                cz, sz = torch.cos(yaw), torch.sin(yaw)
+                for k in (3, 6):                                      # both rotation columns
+                    a, bb = trial[1:, k].clone(), trial[1:, k + 1].clone()
+                    trial[1:, k], trial[1:, k + 1] = cz * a - sz * bb, sz * a + cz * bb
+                rows = xf[i].repeat(RESEAT_TRIES, 1)
+                rows[:, sl] = trial
+                e, _ = _terms_energy(terms, rows)
+                ee = b.nodes.get("effect_ee")
+                if release is not None and ee in layout.slices and reach:
+                    # the releasing gripper there, at its grasp, within the arm's reach too
+                    X_OG = compiled.node_pose(release.nodes[2], {n: a[i] for n, a in out.items()})
+                    X_WE = gm.vec9_to_pose(trial.numpy()) @ X_OG
+                    rows[:, layout.slices[ee]] = torch.as_tensor(gm.pose_to_vec9(X_WE),
+                                                                 dtype=rows.dtype)
+                    e = e + _terms_energy(reach, rows)[0]
+                best = int(torch.argmin(e))
+                if best == 0 or not bool(e[best] < e[0]):
+                    continue
+                moved += 1
+                new = trial[best].numpy().astype(out[b.action].dtype)
+                out[b.action][i] = new
+                if b.nodes.get("effect_obj") in out:
+                    out[b.nodes["effect_obj"]][i] = new
+                if release is not None and b.nodes.get("effect_ee") in out:
+                    X_OG = compiled.node_pose(release.nodes[2], {n: a[i] for n, a in out.items()})
+                    out[b.nodes["effect_ee"]][i] = gm.pose_to_vec9(gm.vec9_to_pose(new) @ X_OG)
+                xf[i, sl] = trial[best]
+    return out, moved
+
+
 #: most projection steps per plan (it stops early once every candidate has settled). At 120
 #: the Pot carry's rigid ties were still unmet in most candidates: Pot Reorientation, 20
 #: trials, 45% / 75% (top-1 / top-5) at 120 steps against 60% / 95% at 400
@@ -245,6 +326,11 @@ class GFCPlanner:
         res.samples = polish(layout, res.samples, steps=self.polish_steps,
                              min_weight=CONSTRAINT_WEIGHT, equal=True, goals=True,
                              reads=POLISH_READS)
+        res.samples, reseated = reseat_table_places(compiled, layout, res.samples, seed=seed)
+        if reseated:
+            res.samples = polish(layout, res.samples, steps=self.polish_steps,
+                                 min_weight=CONSTRAINT_WEIGHT, equal=True, goals=True,
+                                 reads=POLISH_READS)
         energy = goal_energies(layout, res)
         clear = handovers_clear(compiled, res.samples)
         placeable = placements_clear(compiled, res.samples)
@@ -268,4 +354,5 @@ class GFCPlanner:
                      self.polish_steps, "handovers_clear": int(clear.sum()),
                      "placements_clear": int(placeable.sum()),
                      "constraints_met": int(met.sum()), "reachable": int(reach.sum()),
+                     "reseated": reseated,
                      **self.options})
