@@ -387,6 +387,31 @@ def test_grasp_below_keeps_the_hand_under_the_struck_top() -> None:
     assert _e(e, top_grasp(0.126)) > raised
 
 
+def test_clear_of_column_keeps_the_wrist_off_the_arm_base() -> None:
+    """ClearOfColumn: a gripper pointing away from its base with the wrist 0.1 m from the base's
+    axis costs the squared shortfall to 0.2 m; the same wrist above the column's top is
+    measured to the top's end; far in front of the base it costs nothing."""
+    from gfc.compose.spatial import ClearOfColumn
+    from gfc.geometry import POS_SCALE
+    from gfc.tasks.compile import WRIST_E
+
+    e = ClearOfColumn((0.0, 0.4), 0.4, 0.2, WRIST_E)
+    out = gm.rot_y(np.pi / 2)            # approach along +x of W: the wrist 0.21 m behind, at -x
+    near = gm.make((0.31, 0.4, 0.2), out)                  # wrist at x = 0.10 from the axis
+    assert _e(e, near) == pytest.approx(((0.2 - 0.1) / POS_SCALE) ** 2, rel=1e-6)
+    high = gm.make((0.31, 0.4, 0.4 + 0.1), out)            # 0.1 above the top as well
+    assert _e(e, high) == pytest.approx(((0.2 - np.hypot(0.1, 0.1)) / POS_SCALE) ** 2,
+                                        rel=1e-6)
+    assert _e(e, gm.make((0.6, 0.4, 0.2), out)) == 0.0
+    # on (object, grasp): the same energy as on the gripper X_WO X_OG
+    from gfc.compose.spatial import GraspClearOfColumn
+
+    g = GraspClearOfColumn((0.0, 0.4), 0.4, 0.2, WRIST_E)
+    X_WO = gm.make((0.35, 0.45, 0.05), gm.rot_z(0.7))
+    X_OG = gm.inverse(X_WO) @ near
+    assert _e(g, X_WO, X_OG) == pytest.approx(_e(e, near), rel=1e-9)
+
+
 def test_footprint_inside_keeps_the_object_in_from_the_walls() -> None:
     """A cube in the small box (14 cm inside): free at the centre, turned or not; 4 cm off
     centre its side comes within 0.75 cm of the wall, short of the 2 cm slack; and the cost

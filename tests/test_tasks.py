@@ -69,6 +69,10 @@ def test_hammer_nail_graph_matches_the_design_example() -> None:
     nail_pick = next(f for f in g.temporal if f.name.startswith("8:pick(left, nail"))
     assert below.nodes == (nail_pick.nodes[2],)
     assert {f"hand above the table (left) @{k}" for k in (1, 3, 5, 8)} <= names
+    # every gripper pose, and each pick's pre-grasp, keeps the wrist off the arm's own base
+    assert {"ee(left) clear of its base @1", "grasp (left) clear of its base @1",
+            "pre-grasp (left) clear of its base @1", "pre-grasp (right) clear of its base @7",
+            "ee(right) clear of its base @7"} <= names
     # one model object per skill and object: the two hammer moves share one batched model
     moves = [f for f in g.temporal if ":move(" in f.name and "hammer" in f.name]
     assert len(moves) == 2 and moves[0].model is moves[1].model
@@ -510,9 +514,9 @@ def test_reseat_moves_a_placement_out_of_a_box() -> None:
     from gfc.eval.planner import _full
     before, bad = _terms_energy(terms, _full(layout, samples))
     assert bad.tolist() == [True, False]
-    out, moved = reseat_table_places(ct, layout, samples, seed=0)
+    out, rows = reseat_table_places(ct, layout, samples, seed=0)
     after, _ = _terms_energy(terms, _full(layout, out))
-    assert moved == 1
+    assert rows.tolist() == [0]
     assert float(after[0]) < float(before[0]) / 10
     np.testing.assert_array_equal(out[place.action][1], samples[place.action][1])
     np.testing.assert_allclose(out[place.nodes["effect_obj"]][0], out[place.action][0])

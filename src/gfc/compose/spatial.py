@@ -257,6 +257,47 @@ class WithinReach(_PoseEnergy):
         return (out / POS_SCALE) ** 2
 
 
+class ClearOfColumn(_PoseEnergy):
+    """A point of the node (``point`` in its own frame: a gripper's wrist) at least ``radius``
+    from a vertical segment — ``axis`` (x, y, world frame) from the table up to ``top`` — the
+    squared shortfall. An arm's base and shoulder column: a wrist folded down beside them puts
+    the arm into itself, which the reach shell around the shoulder does not see."""
+
+    row_params = ("axis", "top", "radius", "point")
+
+    def __init__(self, axis: Sequence[float], top: float, radius: float,
+                 point: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+        super().__init__()
+        self.axis = tuple(float(v) for v in axis)
+        self.top = float(top)
+        self.radius = float(radius)
+        self.point = tuple(float(v) for v in point)
+
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        ((p, R),) = poses
+        return self._energy(p, R)
+
+    def _energy(self, p: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
+        p = p + _rotate(R, _t(self.point, p))
+        axis = _t(self.axis, p)
+        radial = (p[:, :2] - (axis if axis.ndim == 2 else axis[None])).square().sum(-1)
+        above = (p[:, 2] - _t(self.top, p)).clamp_min(0.0)
+        dist = (radial + above.square() + 1e-12).sqrt()
+        return ((_t(self.radius, p) - dist).clamp_min(0.0) / POS_SCALE) ** 2
+
+
+class GraspClearOfColumn(ClearOfColumn):
+    """ClearOfColumn for the gripper of a grasp: nodes (the object X_WO, the grasp X_OG), the
+    gripper at X_WE = X_WO X_OG. A pick's gripper pose follows its grasp, which the ties only
+    read: a factor on the gripper node alone could not move the grasp."""
+
+    n_nodes = 2
+
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        (po, Ro), (pg, Rg) = poses
+        return self._energy(po + _rotate(Ro, pg), Ro @ Rg)
+
+
 class YawUpright(_PoseEnergy):
     """The object upright with its yaw at ``yaw`` (radians): the distance of R to Rz(yaw)."""
 

@@ -225,7 +225,7 @@ def _terms_energy(terms: list[Any], x: torch.Tensor) -> tuple[torch.Tensor, torc
 
 
 def reseat_table_places(compiled: CompiledTask, layout: Layout, samples: dict[str, np.ndarray],
-                        *, seed: int = 0) -> tuple[dict[str, np.ndarray], int]:
+                        *, seed: int = 0) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Move placements on the table that the projection left overlapping other objects to the
     free spot nearby that overlaps least. The projection only descends: a lid pressed
     between two boxes is pushed back by both and stays (Hammer Nail: 13 of 30 top-5
@@ -234,11 +234,12 @@ def reseat_table_places(compiled: CompiledTask, layout: Layout, samples: dict[st
     and turned about the vertical — are scored by the placement's clearance factors (the other
     objects and the arms' bases, none of which move); the best replaces it if it is better,
     together with the placed object and the releasing gripper at its grasp. Returns the
-    samples and how many placements moved; the caller projects again. No simulator."""
+    samples and the candidates (row indices) that changed; the caller projects those again.
+    No simulator."""
     out = {n: a.copy() for n, a in samples.items()}
     xf = _full(layout, out)
     gen = torch.Generator().manual_seed(int(seed))
-    moved = 0
+    moved: set[int] = set()
     by_name = {f.name: f for f in compiled.graph.spatial}
     for bs in compiled.bindings:
         for b in bs:
@@ -280,7 +281,7 @@ def reseat_table_places(compiled: CompiledTask, layout: Layout, samples: dict[st
                 best = int(torch.argmin(e))
                 if best == 0 or not bool(e[best] < e[0]):
                     continue
-                moved += 1
+                moved.add(i)
                 new = trial[best].numpy().astype(out[b.action].dtype)
                 out[b.action][i] = new
                 if b.nodes.get("effect_obj") in out:
@@ -289,7 +290,7 @@ def reseat_table_places(compiled: CompiledTask, layout: Layout, samples: dict[st
                     X_OG = compiled.node_pose(release.nodes[2], {n: a[i] for n, a in out.items()})
                     out[b.nodes["effect_ee"]][i] = gm.pose_to_vec9(gm.vec9_to_pose(new) @ X_OG)
                 xf[i, sl] = trial[best]
-    return out, moved
+    return out, np.array(sorted(moved), dtype=int)
 
 
 #: most projection steps per plan (it stops early once every candidate has settled). At 120
@@ -326,11 +327,14 @@ class GFCPlanner:
         res.samples = polish(layout, res.samples, steps=self.polish_steps,
                              min_weight=CONSTRAINT_WEIGHT, equal=True, goals=True,
                              reads=POLISH_READS)
-        res.samples, reseated = reseat_table_places(compiled, layout, res.samples, seed=seed)
-        if reseated:
-            res.samples = polish(layout, res.samples, steps=self.polish_steps,
-                                 min_weight=CONSTRAINT_WEIGHT, equal=True, goals=True,
-                                 reads=POLISH_READS)
+        res.samples, rows = reseat_table_places(compiled, layout, res.samples, seed=seed)
+        if len(rows):                            # the moved candidates projected again
+            again = polish(layout, {n: a[rows] for n, a in res.samples.items()},
+                           steps=self.polish_steps, min_weight=CONSTRAINT_WEIGHT, equal=True,
+                           goals=True, reads=POLISH_READS)
+            for n, a in again.items():
+                res.samples[n][rows] = a
+        reseated = len(rows)
         energy = goal_energies(layout, res)
         clear = handovers_clear(compiled, res.samples)
         placeable = placements_clear(compiled, res.samples)

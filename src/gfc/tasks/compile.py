@@ -22,10 +22,12 @@ import numpy as np
 from gfc import geometry as gm
 from gfc.compose.analytic import QuadraticEnergy
 from gfc.compose.spatial import (
+    ClearOfColumn,
     FootprintInside,
     FootprintsApart,
     GraspBelow,
     GraspClear,
+    GraspClearOfColumn,
     GripperAbove,
     GripperClear,
     InRegion,
@@ -111,6 +113,13 @@ REACH = 0.80
 #: 0.244 m of the shoulder in 0.5% of them (0.155 m at least); a pre-grasp planned with its
 #: wrist 0.125 m from the shoulder had no IK
 REACH_INNER = 0.24
+#: the arm's base and shoulder column, which its own wrist must keep clear of: a vertical
+#: segment over the base from the table up to COLUMN_TOP, and the wrist's least distance from
+#: it. Of 20,000 random configurations, 5.4% had the arm's links 4-7 in its base or shoulder;
+#: the wrist within 0.20 m of this column (below 0.40 m) flagged 66% of those, and 77% of the
+#: configurations it flagged were in collision
+COLUMN_TOP = 0.40
+COLUMN_RADIUS = 0.20
 
 
 def wrist_within_reach(X_BE: np.ndarray) -> bool:
@@ -419,6 +428,10 @@ class _Builder:
         X_WB = self.scene.arm_bases[arm]
         return X_WB[:3, :3] @ np.asarray(SHOULDER_B) + X_WB[:3, 3]
 
+    def column(self, arm: str, point: tuple[float, float, float]) -> ClearOfColumn:
+        """``point`` of a gripper pose (in E) clear of the arm's base and shoulder column."""
+        return ClearOfColumn(self.scene.arm_bases[arm][:2, 3], COLUMN_TOP, COLUMN_RADIUS, point)
+
     def within_reach(self, step: int, produced: dict[str, str]) -> None:
         """Every gripper pose a step produces lies within the arm's reach (its wrist within
         REACH of its shoulder)."""
@@ -428,6 +441,9 @@ class _Builder:
                 self.graph.spatial.append(SpatialFactor(
                     f"{key} within reach @{step}", (node,),
                     WithinReach(centre, REACH, WRIST_E, REACH_INNER), CONSTRAINT_WEIGHT))
+                self.graph.spatial.append(SpatialFactor(
+                    f"{key} clear of its base @{step}", (node,), self.column(key[3:-1], WRIST_E),
+                    CONSTRAINT_WEIGHT))
 
     def update_holding(self, calls: list[SkillCall], bindings: list[StepBinding]) -> None:
         for c, b in zip(calls, bindings, strict=True):
@@ -475,6 +491,21 @@ class _Builder:
                 f"pre-grasp ({c.arm}) within reach @{c.step}", (b.nodes["effect_ee"],),
                 WithinReach(centre, REACH, (0.0, 0.0, WRIST_E[2] - APPROACH), REACH_INNER),
                 CW))
+            pre_wrist = (0.0, 0.0, WRIST_E[2] - APPROACH)
+            obj_node = b.nodes.get("pre_obj") if c.skill == "pick" else None
+            if obj_node is not None and b.action:
+                # on the grasp itself, which the gripper's tie only reads (at a pick the
+                # object stands still): Pour Cup's pre-grasps that put the arm into its own
+                # base had the wrist 9-12 cm from the base's axis
+                axis = self.scene.arm_bases[c.arm][:2, 3]
+                for name, point in (("grasp", WRIST_E), ("pre-grasp", pre_wrist)):
+                    self.graph.spatial.append(SpatialFactor(
+                        f"{name} ({c.arm}) clear of its base @{c.step}", (obj_node, b.action),
+                        GraspClearOfColumn(axis, COLUMN_TOP, COLUMN_RADIUS, point), CW))
+            else:
+                self.graph.spatial.append(SpatialFactor(
+                    f"pre-grasp ({c.arm}) clear of its base @{c.step}",
+                    (b.nodes["effect_ee"],), self.column(c.arm, pre_wrist), CW))
         if c.skill == "pick" and b.action and "pre_obj" in b.nodes:
             # the hand above the table top at the grasp, as at a place (a grasp low on an
             # object that stands on the table put the hand into it)
@@ -700,10 +731,18 @@ def strike_aligned() -> PointOffset:
                        target_dir=(0.0, 0.0, -1.0), slack=(0.005, 0.005, 0.03))
 
 
+#: m the nail's tip is held above the brick's top before a strike (± 1 cm). At 1.5 cm, a
+#: nail held a little lower in the hand than planned was carried into the brick: the arm kept
+#: pressing down, the nail slid up in the fingers, and the hand sank 2.5 cm during the strike
+#: while the face stopped 1 cm above the nail's top (a replayed Hammer Nail miss)
+NAIL_TIP_ABOVE_BRICK = 0.025
+
+
 def nail_over_brick() -> PointOffset:
     """The nail upright, its tip just above the brick's top (nodes: brick, nail)."""
     return PointOffset(KINDS["brick"].point_O("top"), KINDS["nail"].point_O("tip"),
-                       (0.0, 0.0, 0.015), dir_b=(0.0, 0.0, 1.0), target_dir=(0.0, 0.0, 1.0),
+                       (0.0, 0.0, NAIL_TIP_ABOVE_BRICK), dir_b=(0.0, 0.0, 1.0),
+                       target_dir=(0.0, 0.0, 1.0),
                        slack=(0.02, 0.02, 0.01))
 
 
