@@ -633,7 +633,6 @@ class GripperAbove(_PoseEnergy):
         return (((floor - lowest).clamp_min(0.0) / POS_SCALE) ** 2).sum(-1)
 
 
-
 class GraspBelow(_PoseEnergy):
     """A grasp X_OG (the node) whose gripper keeps every box (centre, half extents axis-aligned
     in E) below ``height`` − ``margin`` along the object's own z: the squared excess of each

@@ -257,6 +257,8 @@ def reseat_table_places(compiled: CompiledTask, layout: Layout, samples: dict[st
             _, bad = _terms_energy(terms, xf)
             release = by_name.get(f"released {obj} ({c.arm}) {tag}")
             for i in torch.nonzero(bad).flatten().tolist():
+                X_OG = None if release is None else compiled.node_pose(
+                    release.nodes[2], {n: arr[i] for n, arr in out.items()})
                 v = xf[i, sl].clone()                                  # (9,) the action X_WO
                 trial = v.repeat(RESEAT_TRIES, 1)
                 shift = (torch.rand(RESEAT_TRIES - 1, 2, generator=gen, dtype=v.dtype) * 2 - 1
@@ -265,15 +267,14 @@ def reseat_table_places(compiled: CompiledTask, layout: Layout, samples: dict[st
                 yaw = (torch.rand(RESEAT_TRIES - 1, generator=gen, dtype=v.dtype) * 2 - 1) * np.pi
                 cz, sz = torch.cos(yaw), torch.sin(yaw)
                 for k in (3, 6):                                      # both rotation columns
-                    a, bb = trial[1:, k].clone(), trial[1:, k + 1].clone()
-                    trial[1:, k], trial[1:, k + 1] = cz * a - sz * bb, sz * a + cz * bb
+                    cx, cy = trial[1:, k].clone(), trial[1:, k + 1].clone()
+                    trial[1:, k], trial[1:, k + 1] = cz * cx - sz * cy, sz * cx + cz * cy
                 rows = xf[i].repeat(RESEAT_TRIES, 1)
                 rows[:, sl] = trial
                 e, _ = _terms_energy(terms, rows)
                 ee = b.nodes.get("effect_ee")
-                if release is not None and ee in layout.slices and reach:
+                if X_OG is not None and ee in layout.slices and reach:
                     # the releasing gripper there, at its grasp, within the arm's reach too
-                    X_OG = compiled.node_pose(release.nodes[2], {n: a[i] for n, a in out.items()})
                     X_WE = gm.vec9_to_pose(trial.numpy()) @ X_OG
                     rows[:, layout.slices[ee]] = torch.as_tensor(gm.pose_to_vec9(X_WE),
                                                                  dtype=rows.dtype)
@@ -286,8 +287,7 @@ def reseat_table_places(compiled: CompiledTask, layout: Layout, samples: dict[st
                 out[b.action][i] = new
                 if b.nodes.get("effect_obj") in out:
                     out[b.nodes["effect_obj"]][i] = new
-                if release is not None and b.nodes.get("effect_ee") in out:
-                    X_OG = compiled.node_pose(release.nodes[2], {n: a[i] for n, a in out.items()})
+                if X_OG is not None and b.nodes.get("effect_ee") in out:
                     out[b.nodes["effect_ee"]][i] = gm.pose_to_vec9(gm.vec9_to_pose(new) @ X_OG)
                 xf[i, sl] = trial[best]
     return out, np.array(sorted(moved), dtype=int)
