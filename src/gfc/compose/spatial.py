@@ -600,16 +600,9 @@ class Uncrossed(_PoseEnergy):
         return ((_t(self.margin, pa) - along).clamp_min(0.0) / POS_SCALE) ** 2
 
 
-class GripperAbove(_PoseEnergy):
-    """A gripper holding an object at a grasp keeps its boxes above a horizontal surface:
-    nodes (the object X_WO, the grasp X_OG); the gripper is at X_WE = X_WO X_OG, and each box
-    (centre, half extents axis-aligned in E) has its lowest point at least ``height`` +
-    ``margin`` (world z): the squared shortfall summed over the boxes. A place's
-    pre-condition on the grasp: a hammer taken from below at a hand-over cannot be set down
-    in a box, the hand would be under its floor."""
-
-    n_nodes = 2
-    row_params = ("height",)
+class _GripperBoxesHeight(_PoseEnergy):
+    """The gripper's boxes (centre, half extents axis-aligned in E) against a height and a
+    margin: what GripperAbove and GraspBelow share."""
 
     def __init__(self, boxes_E: Sequence[tuple[Sequence[float], Sequence[float]]],
                  height: float, margin: float = 0.0) -> None:
@@ -619,6 +612,18 @@ class GripperAbove(_PoseEnergy):
         self.box_h = torch.tensor([list(h) for _, h in boxes_E], dtype=f64)       # (K, 3)
         self.height = float(height)
         self.margin = float(margin)
+
+
+class GripperAbove(_GripperBoxesHeight):
+    """A gripper holding an object at a grasp keeps its boxes above a horizontal surface:
+    nodes (the object X_WO, the grasp X_OG); the gripper is at X_WE = X_WO X_OG, and each box
+    (centre, half extents axis-aligned in E) has its lowest point at least ``height`` +
+    ``margin`` (world z): the squared shortfall summed over the boxes. A place's
+    pre-condition on the grasp: a hammer taken from below at a hand-over cannot be set down
+    in a box, the hand would be under its floor."""
+
+    n_nodes = 2
+    row_params = ("height",)
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:
         (po, Ro), (pg, Rg) = poses
@@ -633,20 +638,11 @@ class GripperAbove(_PoseEnergy):
         return (((floor - lowest).clamp_min(0.0) / POS_SCALE) ** 2).sum(-1)
 
 
-class GraspBelow(_PoseEnergy):
+class GraspBelow(_GripperBoxesHeight):
     """A grasp X_OG (the node) whose gripper keeps every box (centre, half extents axis-aligned
     in E) below ``height`` − ``margin`` along the object's own z: the squared excess of each
     box's highest point, summed. Strike's pre-condition on how the struck object is held: a
     hand at the nail's top, where the hammer's face comes down, leaves the strike no room."""
-
-    def __init__(self, boxes_E: Sequence[tuple[Sequence[float], Sequence[float]]],
-                 height: float, margin: float = 0.0) -> None:
-        super().__init__()
-        f64 = torch.float64
-        self.box_c = torch.tensor([list(c) for c, _ in boxes_E], dtype=f64)       # (K, 3)
-        self.box_h = torch.tensor([list(h) for _, h in boxes_E], dtype=f64)       # (K, 3)
-        self.height = float(height)
-        self.margin = float(margin)
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:
         ((p, R),) = poses                                   # E in O: (N, 3), (N, 3, 3)
