@@ -470,14 +470,19 @@ class GraspClear(_PoseEnergy):
     def __init__(self, boxes_E: Sequence[tuple[Sequence[float], Sequence[float]]],
                  boxes_O: Sequence[tuple[object, Sequence[float]]], margin: float = 0.0,
                  hold_E: tuple[Sequence[float], Sequence[float]] | None = None,
-                 hold_depth: float = 0.0, centre_tol: float | None = None) -> None:
+                 hold_depth: float = 0.0, centre_tol: float | None = None,
+                 squeeze_O: Sequence[Sequence[float] | None] | None = None,
+                 squeeze_cos: float = 0.85) -> None:
         """``boxes_E``: (centre, half extents) axis-aligned in E; ``boxes_O``: (pose 4x4 in
         O, half extents). ``hold_E``: a box in E (the space between the fingers) that some
         part must reach into by at least ``hold_depth`` — the squared shortfall is added — so
         that a grasp kept clear of the object still closes on it. ``centre_tol`` (with
         ``hold_E``): the part that reaches deepest into the gap also lies centred between the
         fingers: its centre line (the segment along its longest axis) passes within
-        ``centre_tol`` of E's origin along the closing axis y — the squared excess is added."""
+        ``centre_tol`` of E's origin along the closing axis y — the squared excess is added.
+        ``squeeze_O`` (with ``hold_E``): per part, the unit axis (in O) it must be closed along,
+        or None for any: the closing axis of a grasp on such a part within ``squeeze_cos``
+        (|cos|) of it — the shortfall, over a finger's length, squared, is added."""
         super().__init__()
         self.centre_tol = None if centre_tol is None else float(centre_tol)
         f64 = torch.float64
@@ -491,9 +496,15 @@ class GraspClear(_PoseEnergy):
         self.cb, self.Rb = X[:, :3, 3], X[:, :3, :3]
         self.hb = torch.tensor([list(h) for _, h in boxes_O], dtype=f64)            # (B, 3)
         self.margin = float(margin)
+        axes = list(squeeze_O) if squeeze_O is not None else [None] * len(boxes_O)
+        if len(axes) != len(boxes_O):
+            raise ValueError(f"squeeze_O has {len(axes)} entries for {len(boxes_O)} parts")
+        self.sq = torch.tensor([list(a) if a is not None else [0.0, 0.0, 0.0] for a in axes],
+                               dtype=f64)                                       # (B, 3)
+        self.squeeze_cos = float(squeeze_cos)
 
     #: the object's parts may differ between terms of one batch (see :meth:`stacked`)
-    row_params = ("cb", "Rb", "hb")
+    row_params = ("cb", "Rb", "hb", "sq")
 
     def stacked(self, members: Sequence[_PoseEnergy], rows: int) -> _PoseEnergy:
         """Every member's part boxes, one set per row, padded to the largest set with empty
@@ -504,6 +515,7 @@ class GraspClear(_PoseEnergy):
         out.cb = _stack_padded([m.cb for m in ms], torch.full((3,), 100.0), rows)
         out.Rb = _stack_padded([m.Rb for m in ms], torch.eye(3), rows)
         out.hb = _stack_padded([m.hb for m in ms], torch.zeros(3), rows)
+        out.sq = _stack_padded([m.sq for m in ms], torch.zeros(3), rows)
         return out
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:
@@ -544,7 +556,22 @@ class GraspClear(_PoseEnergy):
             e = e + (short / POS_SCALE) ** 2
             if self.centre_tol is not None:
                 e = e + self._off_centre(p, R, cb, Rb, hb, which)
+            e = e + self._off_axis(R, which)
         return e
+
+    def _off_axis(self, R: torch.Tensor, which: torch.Tensor) -> torch.Tensor:
+        """The squared shortfall of |cos| between the closing axis (E's y) and the squeeze
+        axis of the part ``which`` of each row (none for parts without one), over a finger's
+        length."""
+        sq = self.sq.to(R.dtype)
+        N = R.shape[0]
+        a = sq[torch.arange(N), which] if sq.ndim == 3 else sq[which]       # (N, 3) in O
+        if not bool(a.any()):
+            return torch.zeros(N, dtype=R.dtype)
+        restricted = (a.abs().sum(-1) > 0).to(R.dtype)
+        cos = (R[:, :, 1] * a).sum(-1).abs()
+        short = (self.squeeze_cos - cos).clamp_min(0.0) * restricted
+        return (short * SQUEEZE_LEVER / POS_SCALE) ** 2
 
     def _off_centre(self, p: torch.Tensor, R: torch.Tensor, cb: torch.Tensor, Rb: torch.Tensor,
                     hb: torch.Tensor, which: torch.Tensor) -> torch.Tensor:
@@ -561,6 +588,24 @@ class GraspClear(_PoseEnergy):
         v = c + a * t[:, None] - p                              # E's origin to the centre line
         off = (v * R[:, :, 1]).sum(-1).abs()                    # along E's y (closing), in O
         return ((off - self.centre_tol).clamp_min(0.0) / POS_SCALE) ** 2
+
+
+#: m: the lever that turns a grasp's angular shortfall from its squeeze axis into a distance
+#: (about a finger's length)
+SQUEEZE_LEVER = 0.05
+
+
+def part_squeeze_O(kind: object) -> list[tuple[float, float, float] | None]:
+    """Per part of an object kind (as in :func:`part_boxes_O`), the axis in O a grasp on it
+    must close along (``Part.squeeze``), or None."""
+    out: list[tuple[float, float, float] | None] = []
+    for part in kind.parts:  # type: ignore[attr-defined]
+        if part.squeeze is None:
+            out.append(None)
+        else:
+            R = kind.part_pose_O(part)[:3, :3]  # type: ignore[attr-defined]
+            out.append(tuple(float(v) for v in R[:, part.squeeze]))
+    return out
 
 
 def part_boxes_O(kind: object) -> list[tuple[object, tuple[float, float, float]]]:

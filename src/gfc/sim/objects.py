@@ -34,6 +34,11 @@ class Part:
     mass: float
     rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
     name: str = ""
+    #: the part's own axis (0, 1, 2: x, y, z) a grasp must close along to hold it; None: any.
+    #: A segment of a ring wall is held across its thickness: closed along the ring's tangent,
+    #: the fingers meet the wall at glancing angles outside it (Pour Cup, 20 trials: 17 of 21
+    #: such mug grasps slipped, none held)
+    squeeze: int | None = None
 
 
 @dataclass(frozen=True)
@@ -131,7 +136,7 @@ def _ring(radius: float, height: float, z0: float, n: int, thick: float, mass: f
     seg = 2 * radius * np.tan(np.pi / n) + 0.002
     return [Part("box", (thick, seg, height),
                  (radius * np.cos(a), radius * np.sin(a), z0 + height / 2), mass / n,
-                 (0.0, 0.0, float(a)), f"{name}{i}")
+                 (0.0, 0.0, float(a)), f"{name}{i}", squeeze=0)
             for i, a in enumerate(np.linspace(0, 2 * np.pi, n, endpoint=False))]
 
 
