@@ -366,6 +366,52 @@ def test_grasp_hold_keeps_the_part_centred_between_the_fingers() -> None:
     assert _e(holding, gm.make((-0.1, handle_y + 0.015, 0.0), down)) == 0.0
 
 
+def test_grasp_on_a_ring_wall_closes_across_it() -> None:
+    """A top grasp on a mug's rim closing across the wall (radially) costs nothing. A grasp of
+    a Pour Cup plan that slipped — from above, 1.2 cm outside the wall, closing along its
+    tangent — met every other term of GraspClear; now it costs the squared shortfall of |cos|
+    to the wall's radial axis over SQUEEZE_LEVER. The handle and base have no squeeze axis, and
+    a batch of two kinds' terms (the stacked path) gives each row its parts' axes."""
+    import torch
+
+    from gfc.compose.spatial import SQUEEZE_LEVER, part_squeeze_O
+    from gfc.eval.planner import CONSTRAINT_TOL
+    from gfc.geometry import POS_SCALE
+    from gfc.sim.objects import KINDS, MUG_RADIUS
+    from gfc.tasks.compile import grasp_clear
+
+    def frame(p: tuple[float, ...], approach: tuple[float, ...], close: tuple[float, ...]
+              ) -> np.ndarray:
+        z = np.asarray(approach, float) / np.linalg.norm(approach)
+        y = np.asarray(close, float) - np.dot(close, z) * z
+        y /= np.linalg.norm(y)
+        return gm.make(p, np.stack([np.cross(y, z), y, z], 1))
+
+    mug = KINDS["mug_pink"]
+    axes = part_squeeze_O(mug)
+    names = [p.name for p in mug.parts]
+    assert axes[names.index("handle")] is None and axes[names.index("base")] is None
+    assert all(axes[k] is not None for k, n in enumerate(names) if n.startswith("wall"))
+    wall = mug.part_pose_O(mug.parts[names.index("wall5")])   # at -x, opposite the handle
+    assert np.allclose(np.abs(axes[names.index("wall5")]), (1.0, 0.0, 0.0))  # radial
+    holding = grasp_clear("mug_pink")
+    z = float(wall[2, 3]) + mug.parts[names.index("wall5")].size[2] / 2 - 0.02  # rim - 2 cm
+    radial = frame((-MUG_RADIUS, 0.0, z), (0, 0, -1), (1, 0, 0))
+    assert _e(holding, radial) == 0.0
+    slipped = frame((-0.011, 0.057, 0.048), (0.0, -0.22, -0.98), (-1.0, 0.05, -0.01))
+    got = _e(holding, slipped)
+    holding.sq = holding.sq * 0.0                   # no squeeze axes: the energy before
+    before = _e(holding, slipped)
+    assert before <= CONSTRAINT_TOL < 10 * CONSTRAINT_TOL < got
+    assert got - before <= (holding.squeeze_cos * SQUEEZE_LEVER / POS_SCALE) ** 2 + 1e-12
+    terms = [grasp_clear("mug_pink"), grasp_clear("hammer")]
+    batch = terms[0].stacked(terms, 1)
+    x = torch.tensor(np.stack([gm.pose_to_vec9(slipped),
+                               gm.pose_to_vec9(gm.make((-0.1, 0.0, 0.0), gm.rot_x(np.pi)))]))
+    e = batch.energy(x).detach().numpy()
+    assert e[0] == pytest.approx(got) and e[1] == 0.0
+
+
 def test_grasp_below_keeps_the_hand_under_the_struck_top() -> None:
     """GraspBelow on X_OG: a side grasp on the nail's shaft, its hand and fingers below the
     nail's top, costs nothing; the same grasp raised until the hand's top passes the top by
