@@ -367,14 +367,15 @@ def test_grasp_hold_keeps_the_part_centred_between_the_fingers() -> None:
 
 
 def test_grasp_on_a_ring_wall_closes_across_it() -> None:
-    """A top grasp on a mug's rim closing across the wall (radially) costs nothing. A grasp of
-    a Pour Cup plan that slipped — from above, 1.2 cm outside the wall, closing along its
-    tangent — met every other term of GraspClear; now it costs the squared shortfall of |cos|
-    to the wall's radial axis over SQUEEZE_LEVER. The handle and base have no squeeze axis, and
-    a batch of two kinds' terms (the stacked path) gives each row its parts' axes."""
+    """A top grasp on a mug's rim closing across the wall (radially) costs nothing, at a
+    segment's middle and between two segments. A grasp of a Pour Cup plan that slipped — from
+    above, 1.2 cm outside the wall, closing along its tangent — met every other term of
+    GraspClear; now it costs the squared shortfall of |cos| to the radius over SQUEEZE_LEVER,
+    and the term varies continuously round the ring. The handle and the base are no ring
+    segments, and a batch of two kinds' terms (the stacked path) gives each row its parts."""
     import torch
 
-    from gfc.compose.spatial import SQUEEZE_LEVER, part_squeeze_O
+    from gfc.compose.spatial import SQUEEZE_LEVER, part_rings_O
     from gfc.eval.planner import CONSTRAINT_TOL
     from gfc.geometry import POS_SCALE
     from gfc.sim.objects import KINDS, MUG_RADIUS
@@ -388,22 +389,30 @@ def test_grasp_on_a_ring_wall_closes_across_it() -> None:
         return gm.make(p, np.stack([np.cross(y, z), y, z], 1))
 
     mug = KINDS["mug_pink"]
-    axes = part_squeeze_O(mug)
+    rings = part_rings_O(mug)
     names = [p.name for p in mug.parts]
-    assert axes[names.index("handle")] is None and axes[names.index("base")] is None
-    assert all(axes[k] is not None for k, n in enumerate(names) if n.startswith("wall"))
-    wall = mug.part_pose_O(mug.parts[names.index("wall5")])   # at -x, opposite the handle
-    assert np.allclose(np.abs(axes[names.index("wall5")]), (1.0, 0.0, 0.0))  # radial
+    assert rings[names.index("handle")] is None and rings[names.index("base")] is None
+    walls = [k for k, n in enumerate(names) if n.startswith("wall")]
+    assert len(walls) == 10 and all(np.allclose(rings[k][:2], rings[walls[0]][:2]) for k in walls)
+    assert np.allclose(rings[walls[0]][:2], -mug.com[:2])         # the mug's axis, in O
     holding = grasp_clear("mug_pink")
-    z = float(wall[2, 3]) + mug.parts[names.index("wall5")].size[2] / 2 - 0.02  # rim - 2 cm
-    radial = frame((-MUG_RADIUS, 0.0, z), (0, 0, -1), (1, 0, 0))
-    assert _e(holding, radial) == 0.0
+    wall = mug.part_pose_O(mug.parts[walls[0]])
+    z = float(wall[2, 3]) + mug.parts[walls[0]].size[2] / 2 - 0.02  # 2 cm below the rim
+    centre = np.asarray(rings[walls[0]])
+    for deg in (180.0, 198.0):                 # at wall5's middle, and between wall5 and 6
+        u = np.array([np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg)), 0.0])
+        radial = frame(tuple(centre + MUG_RADIUS * u + [0, 0, z - centre[2]]), (0, 0, -1),
+                       tuple(u))
+        assert _e(holding, radial) == 0.0
     slipped = frame((-0.011, 0.057, 0.048), (0.0, -0.22, -0.98), (-1.0, 0.05, -0.01))
     got = _e(holding, slipped)
-    holding.sq = holding.sq * 0.0                   # no squeeze axes: the energy before
+    holding.sq = holding.sq * 0.0                   # no ring segments: the energy before
     before = _e(holding, slipped)
     assert before <= CONSTRAINT_TOL < 10 * CONSTRAINT_TOL < got
-    assert got - before <= (holding.squeeze_cos * SQUEEZE_LEVER / POS_SCALE) ** 2 + 1e-12
+    u = slipped[:2, 3] - centre[:2]
+    cos = abs(slipped[:2, 1] @ u) / np.linalg.norm(u)
+    assert got - before == pytest.approx(
+        ((holding.squeeze_cos - cos) * SQUEEZE_LEVER / POS_SCALE) ** 2, rel=1e-6)
     terms = [grasp_clear("mug_pink"), grasp_clear("hammer")]
     batch = terms[0].stacked(terms, 1)
     x = torch.tensor(np.stack([gm.pose_to_vec9(slipped),

@@ -471,7 +471,7 @@ class GraspClear(_PoseEnergy):
                  boxes_O: Sequence[tuple[object, Sequence[float]]], margin: float = 0.0,
                  hold_E: tuple[Sequence[float], Sequence[float]] | None = None,
                  hold_depth: float = 0.0, centre_tol: float | None = None,
-                 squeeze_O: Sequence[Sequence[float] | None] | None = None,
+                 rings_O: Sequence[Sequence[float] | None] | None = None,
                  squeeze_cos: float = 0.85) -> None:
         """``boxes_E``: (centre, half extents) axis-aligned in E; ``boxes_O``: (pose 4x4 in
         O, half extents). ``hold_E``: a box in E (the space between the fingers) that some
@@ -480,9 +480,11 @@ class GraspClear(_PoseEnergy):
         ``hold_E``): the part that reaches deepest into the gap also lies centred between the
         fingers: its centre line (the segment along its longest axis) passes within
         ``centre_tol`` of E's origin along the closing axis y — the squared excess is added.
-        ``squeeze_O`` (with ``hold_E``): per part, the unit axis (in O) it must be closed along,
-        or None for any: the closing axis of a grasp on such a part within ``squeeze_cos``
-        (|cos|) of it — the shortfall, over a finger's length, squared, is added."""
+        ``rings_O`` (with ``hold_E``): per part, the centre (in O) of the ring wall it is a
+        segment of (the ring's axis along O's z), or None: a grasp on such a part closes along
+        the ring's radius through E's origin, to ``squeeze_cos`` (|cos|) — the shortfall over
+        a finger's length (SQUEEZE_LEVER), squared, is added. The radius through the grasp,
+        not the segment's own axis, so the term does not jump between segments."""
         super().__init__()
         self.centre_tol = None if centre_tol is None else float(centre_tol)
         f64 = torch.float64
@@ -496,11 +498,12 @@ class GraspClear(_PoseEnergy):
         self.cb, self.Rb = X[:, :3, 3], X[:, :3, :3]
         self.hb = torch.tensor([list(h) for _, h in boxes_O], dtype=f64)            # (B, 3)
         self.margin = float(margin)
-        axes = list(squeeze_O) if squeeze_O is not None else [None] * len(boxes_O)
-        if len(axes) != len(boxes_O):
-            raise ValueError(f"squeeze_O has {len(axes)} entries for {len(boxes_O)} parts")
-        self.sq = torch.tensor([list(a) if a is not None else [0.0, 0.0, 0.0] for a in axes],
-                               dtype=f64)                                       # (B, 3)
+        rings = list(rings_O) if rings_O is not None else [None] * len(boxes_O)
+        if len(rings) != len(boxes_O):
+            raise ValueError(f"rings_O has {len(rings)} entries for {len(boxes_O)} parts")
+        # (B, 4): a ring's centre and 1, or 0 for a part that is no ring segment
+        self.sq = torch.tensor([[*map(float, c), 1.0] if c is not None else [0.0] * 4
+                                for c in rings], dtype=f64)
         self.squeeze_cos = float(squeeze_cos)
 
     #: the object's parts may differ between terms of one batch (see :meth:`stacked`)
@@ -515,7 +518,7 @@ class GraspClear(_PoseEnergy):
         out.cb = _stack_padded([m.cb for m in ms], torch.full((3,), 100.0), rows)
         out.Rb = _stack_padded([m.Rb for m in ms], torch.eye(3), rows)
         out.hb = _stack_padded([m.hb for m in ms], torch.zeros(3), rows)
-        out.sq = _stack_padded([m.sq for m in ms], torch.zeros(3), rows)
+        out.sq = _stack_padded([m.sq for m in ms], torch.zeros(4), rows)
         return out
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:
@@ -556,21 +559,23 @@ class GraspClear(_PoseEnergy):
             e = e + (short / POS_SCALE) ** 2
             if self.centre_tol is not None:
                 e = e + self._off_centre(p, R, cb, Rb, hb, which)
-            e = e + self._off_axis(R, which)
+            e = e + self._off_radius(p, R, which)
         return e
 
-    def _off_axis(self, R: torch.Tensor, which: torch.Tensor) -> torch.Tensor:
-        """The squared shortfall of |cos| between the closing axis (E's y) and the squeeze
-        axis of the part ``which`` of each row (none for parts without one), over a finger's
-        length."""
-        sq = self.sq.to(R.dtype)
-        N = R.shape[0]
-        a = sq[torch.arange(N), which] if sq.ndim == 3 else sq[which]       # (N, 3) in O
-        if not bool(a.any()):
-            return torch.zeros(N, dtype=R.dtype)
-        restricted = (a.abs().sum(-1) > 0).to(R.dtype)
-        cos = (R[:, :, 1] * a).sum(-1).abs()
-        short = (self.squeeze_cos - cos).clamp_min(0.0) * restricted
+    def _off_radius(self, p: torch.Tensor, R: torch.Tensor, which: torch.Tensor
+                    ) -> torch.Tensor:
+        """The squared shortfall, over SQUEEZE_LEVER, of |cos| between the closing axis (E's y)
+        and the horizontal radius through E's origin of the ring that the part ``which`` of
+        each row is a segment of (nothing for other parts)."""
+        sq = self.sq.to(p.dtype)
+        N = p.shape[0]
+        ring = sq[torch.arange(N), which] if sq.ndim == 3 else sq[which]       # (N, 4)
+        if not bool(ring[:, 3].any()):
+            return torch.zeros(N, dtype=p.dtype)
+        radius = (p - ring[:, :3])[:, :2]
+        radius = radius / (radius.norm(dim=-1, keepdim=True) + 1e-9)
+        cos = (R[:, :2, 1] * radius).sum(-1).abs()
+        short = (self.squeeze_cos - cos).clamp_min(0.0) * ring[:, 3]
         return (short * SQUEEZE_LEVER / POS_SCALE) ** 2
 
     def _off_centre(self, p: torch.Tensor, R: torch.Tensor, cb: torch.Tensor, Rb: torch.Tensor,
@@ -590,21 +595,18 @@ class GraspClear(_PoseEnergy):
         return ((off - self.centre_tol).clamp_min(0.0) / POS_SCALE) ** 2
 
 
-#: m: the lever that turns a grasp's angular shortfall from its squeeze axis into a distance
+#: m: the lever that turns a grasp's angular shortfall from a ring's radius into a distance
 #: (about a finger's length)
 SQUEEZE_LEVER = 0.05
 
 
-def part_squeeze_O(kind: object) -> list[tuple[float, float, float] | None]:
-    """Per part of an object kind (as in :func:`part_boxes_O`), the axis in O a grasp on it
-    must close along (``Part.squeeze``), or None."""
+def part_rings_O(kind: object) -> list[tuple[float, float, float] | None]:
+    """Per part of an object kind (as in :func:`part_boxes_O`), the centre in O of the ring
+    wall it is a segment of (``Part.ring_centre``), or None."""
     out: list[tuple[float, float, float] | None] = []
     for part in kind.parts:  # type: ignore[attr-defined]
-        if part.squeeze is None:
-            out.append(None)
-        else:
-            R = kind.part_pose_O(part)[:3, :3]  # type: ignore[attr-defined]
-            out.append(tuple(float(v) for v in R[:, part.squeeze]))
+        c = kind.ring_centre_O(part)  # type: ignore[attr-defined]
+        out.append(None if c is None else (float(c[0]), float(c[1]), float(c[2])))
     return out
 
 

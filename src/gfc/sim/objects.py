@@ -34,11 +34,11 @@ class Part:
     mass: float
     rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
     name: str = ""
-    #: the part's own axis (0, 1, 2: x, y, z) a grasp must close along to hold it; None: any.
-    #: A segment of a ring wall is held across its thickness: closed along the ring's tangent,
-    #: the fingers meet the wall at glancing angles outside it (Pour Cup, 20 trials: 17 of 21
-    #: such mug grasps slipped, none held)
-    squeeze: int | None = None
+    #: for a segment of a ring wall, the ring's centre (design frame; its axis along z): a
+    #: grasp on the part closes along the ring's radius through the grasp. Closed along the
+    #: ring's tangent, the fingers met the wall outside it at glancing angles (Pour Cup, 20
+    #: trials: 17 of 21 such mug grasps slipped, none held)
+    ring_centre: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -68,6 +68,12 @@ class ObjectKind:
     def part_pose_O(self, part: Part) -> Array:
         """Pose of a part in the object (COM) frame."""
         return gm.make(np.asarray(part.pos) - self.com, gm.rpy_to_matrix(part.rpy))
+
+    def ring_centre_O(self, part: Part) -> Array | None:
+        """The centre of the ring wall ``part`` belongs to, in O (None if it is no segment)."""
+        if part.ring_centre is None:
+            return None
+        return np.asarray(part.ring_centre) - self.com
 
     def point_O(self, name: str) -> Array:
         return np.asarray(self.points[name]) - self.com
@@ -136,7 +142,8 @@ def _ring(radius: float, height: float, z0: float, n: int, thick: float, mass: f
     seg = 2 * radius * np.tan(np.pi / n) + 0.002
     return [Part("box", (thick, seg, height),
                  (radius * np.cos(a), radius * np.sin(a), z0 + height / 2), mass / n,
-                 (0.0, 0.0, float(a)), f"{name}{i}", squeeze=0)
+                 (0.0, 0.0, float(a)), f"{name}{i}",
+                 ring_centre=(0.0, 0.0, z0 + height / 2))
             for i, a in enumerate(np.linspace(0, 2 * np.pi, n, endpoint=False))]
 
 

@@ -40,7 +40,7 @@ from gfc.compose.spatial import (
     WithinReach,
     YawUpright,
     part_boxes_O,
-    part_squeeze_O,
+    part_rings_O,
 )
 from gfc.errors import GFCError, SpecError
 from gfc.graph.core import FactorGraph, FrameMap, Node, SpatialFactor, TemporalFactor
@@ -783,7 +783,7 @@ def grasp_clear(kind: str) -> GraspClear:
 
     return GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS[kind]), 0.0, hold_E=FINGER_GAP_E,
                       hold_depth=GRASP_HOLD_DEPTH_KIND.get(kind, GRASP_HOLD_DEPTH),
-                      centre_tol=GRASP_CENTRE_TOL, squeeze_O=part_squeeze_O(KINDS[kind]))
+                      centre_tol=GRASP_CENTRE_TOL, rings_O=part_rings_O(KINDS[kind]))
 
 
 def footprint(kind: str) -> tuple[np.ndarray, np.ndarray]:
