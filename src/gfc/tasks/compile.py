@@ -36,6 +36,7 @@ from gfc.compose.spatial import (
     RelativeIs,
     RestsFlat,
     SameRelativePose,
+    TiltedClear,
     Uncrossed,
     WithinReach,
     YawUpright,
@@ -651,9 +652,26 @@ class _Builder:
             self.add_energy(f"nail over brick @{c.step}", nail_over_brick(),
                             (self.cur[c.args["target"]], self.cur[c.args["obj"]]), CW)
         elif c.skill == "pour":
+            src, dst = c.args["obj"], c.args["target"]
             self.add_energy(f"pour aligned @{c.step}",
-                            pour_aligned(self.kinds[c.args["target"]], self.kinds[c.args["obj"]]),
-                            (self.cur[c.args["target"]], self.cur[c.args["obj"]]), CW)
+                            pour_aligned(self.kinds[dst], self.kinds[src]),
+                            (self.cur[dst], self.cur[src]), CW)
+            # the hand that holds the target clear of the source as the pour tilts it: of
+            # Pour Cup's pours (20 trials), 16 of 35 tilted the pink mug into the right arm;
+            # this term was zero for every pour that succeeded and above 8e-3 for every one
+            # of those collisions, on the planned poses
+            from gfc.skills.pour import TILT
+            from gfc.skills.regrasp import GRIPPER_BOXES_E
+
+            for arm, held in self.holding.items():
+                if held == dst and arm != c.arm:
+                    ks = KINDS[self.kinds[src]]
+                    self.add_energy(
+                        f"ee({arm}) clear of the tilted {src} @{c.step}",
+                        TiltedClear(GRIPPER_BOXES_E, ks.clearance_spheres_O(), GRIPPER_MARGIN,
+                                    ks.point_O("opening"),
+                                    KINDS[self.kinds[dst]].point_O("opening"), TILT),
+                        (self.cur[f"ee({arm})"], self.cur[dst], self.cur[src]), CW)
 
     def add_energy(self, name: str, energy: Any, nodes: tuple[str, ...], weight: float,
                    goal: bool = False) -> None:
