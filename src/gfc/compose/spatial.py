@@ -459,6 +459,19 @@ class GripperClear(_PoseEnergy):
         return ((depth / POS_SCALE) ** 2).sum((-1, -2))
 
 
+class GraspClearOf(GripperClear):
+    """GripperClear of a grasp and a fixed region of its object: the node is the grasp X_OG,
+    the spheres are in the object's frame O (a region the grasp must leave free, such as the
+    space above a mug's opening that a pour needs). Nodes: (grasp,)."""
+
+    n_nodes = 1
+
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        ((pg, Rg),) = poses
+        eye = torch.eye(3, dtype=pg.dtype).expand(pg.shape[0], 3, 3)
+        return super().energy_poses([(pg, Rg), (torch.zeros_like(pg), eye)])
+
+
 class TiltedClear(GripperClear):
     """GripperClear of a gripper (node A) and an object (node C) as Pour will leave it: turned
     by ``angle`` about the horizontal axis through its point ``pivot_O`` that tips its +z away

@@ -27,6 +27,7 @@ from gfc.compose.spatial import (
     FootprintsApart,
     GraspBelow,
     GraspClear,
+    GraspClearOf,
     GraspClearOfColumn,
     GripperAbove,
     GripperClear,
@@ -664,7 +665,16 @@ class _Builder:
             from gfc.skills.regrasp import GRIPPER_BOXES_E
 
             for arm, held in self.holding.items():
-                if held == dst and arm != c.arm:
+                grasp = self.grasp.get(arm)
+                if held == dst and arm != c.arm and grasp is not None:
+                    # and the target's grasp leaves the space above its opening free: of
+                    # Pour Cup's pours (20 trials) with the target held at its rim from
+                    # above, 0 of 20 succeeded, the hand over the opening; held by the
+                    # handle from the side, 12 of 15
+                    self.graph.spatial.append(SpatialFactor(
+                        f"{dst} open above for the pour ({arm}) @{c.step}", (str(grasp),),
+                        GraspClearOf(GRIPPER_BOXES_E, open_above(self.kinds[dst]),
+                                     GRIPPER_MARGIN), CW))
                     ks = KINDS[self.kinds[src]]
                     self.add_energy(
                         f"ee({arm}) clear of the tilted {src} @{c.step}",
@@ -792,6 +802,22 @@ GRASP_HOLD_DEPTH_KIND = {"mug_pink": 0.010, "mug_green": 0.010}
 #: 2.8 cm across the handle: one finger touched first and the hand closed to 0-1.8 cm on an
 #: edge, and the hammer slipped when the giver let go
 GRASP_CENTRE_TOL = 0.01
+
+
+#: the height (m) of the space above a mug's opening that a pour into it needs free
+POUR_SPACE_HEIGHT = 0.20
+
+
+def open_above(kind: str) -> list[tuple[np.ndarray, float]]:
+    """Spheres (centres in O, radii) filling the space above a kind's opening: 2 cm spheres
+    3 cm apart, within the opening's radius, from 2 cm over the rim to POUR_SPACE_HEIGHT."""
+    top = np.asarray(KINDS[kind].point_O("opening"), dtype=float)
+    out = []
+    for z in np.arange(0.02, POUR_SPACE_HEIGHT + 1e-9, 0.03):
+        for x in (-0.03, 0.0, 0.03):
+            for y in (-0.03, 0.0, 0.03):
+                out.append((top + [x, y, z], 0.02))
+    return out
 
 
 def grasp_clear(kind: str) -> GraspClear:
