@@ -85,6 +85,20 @@ def constraints_met(layout: Layout, samples: dict[str, np.ndarray],
     return ok.numpy()
 
 
+def checks_met(compiled: CompiledTask, layout: Layout, samples: dict[str, np.ndarray],
+               tol: float = CONSTRAINT_TOL) -> np.ndarray:
+    """(N,) bool: every factor the task lists as a check (``CompiledTask.checks``: preferences
+    the projection leaves alone, such as the pour's target held clear of its opening) within
+    ``tol`` of satisfied."""
+    xf = _full(layout, samples)
+    ok = torch.ones(xf.shape[0], dtype=torch.bool)
+    names = set(compiled.checks)
+    for term in layout.spatial:
+        if term.name in names:
+            ok &= term.energy.energy(xf[:, term.idx]).detach() <= tol
+    return ok.numpy()
+
+
 #: goal energies (Σ w·d) below this count as the goal met, and tie: 3.5 mm at w = 2000
 GOAL_TIE = 0.1
 #: noise levels and draws of the denoising error that breaks ties between candidates
@@ -340,10 +354,11 @@ class GFCPlanner:
         placeable = placements_clear(compiled, res.samples)
         met = constraints_met(layout, res.samples)
         reach = grippers_reachable(compiled, res.samples)
+        checked = checks_met(compiled, layout, res.samples)
         # goal satisfaction first among the candidates that fail fewest of the geometric
         # checks: meeting grippers clear, placing grippers clear of the table, constraints
-        # met, gripper poses in the arms' reach
-        failed = (~clear).astype(int) + (~placeable) + (~met) + (~reach)
+        # met, gripper poses in the arms' reach, the task's checks met
+        failed = (~clear).astype(int) + (~placeable) + (~met) + (~reach) + (~checked)
         # among equally good candidates (goal met, or equal goal energy) the one the skill
         # models find most typical of their data
         typical = denoising_errors(layout, res.samples, seed=seed)
@@ -358,5 +373,6 @@ class GFCPlanner:
                      self.polish_steps, "handovers_clear": int(clear.sum()),
                      "placements_clear": int(placeable.sum()),
                      "constraints_met": int(met.sum()), "reachable": int(reach.sum()),
+                     "checks_met": int(checked.sum()),
                      "reseated": reseated,
                      **self.options})

@@ -195,6 +195,11 @@ class CompiledTask:
     bindings: list[list[StepBinding]]
     versions: list[dict[str, str]]     # after step k (0 = initial): "obj" / "ee(arm)" -> node
     holders: list[dict[str, str | None]] = field(default_factory=list)
+    #: preference factors (below CONSTRAINT_WEIGHT: the projection leaves them alone) whose
+    #: violation the planner's ranking counts as a failed check: pre-conditions that choose
+    #: a mode of a skill's parameters (a mug held by its handle, not its rim), which a
+    #: projection cannot reach from the other mode without wrecking the grasp
+    checks: list[str] = field(default_factory=list)
 
     def node_pose(self, name: str, sample: dict[str, np.ndarray]) -> np.ndarray:
         """X_W of a pose node: its sampled value(s) — ``sample[name]`` (9,) or (N, 9) — or its
@@ -228,6 +233,7 @@ class _Builder:
             self._observe(f"ee({arm})", X_WB @ X_BE0)
         self.versions = [dict(self.cur)]
         self.bindings: list[list[StepBinding]] = []
+        self.checks: list[str] = []                # see CompiledTask.checks
 
     # ------------------------------------------------------------------ nodes
     def _observe(self, key: str, X_W: np.ndarray) -> None:
@@ -670,11 +676,15 @@ class _Builder:
                     # and the target's grasp leaves the space above its opening free: of
                     # Pour Cup's pours (20 trials) with the target held at its rim from
                     # above, 0 of 20 succeeded, the hand over the opening; held by the
-                    # handle from the side, 12 of 15
+                    # handle from the side, 12 of 15. A preference while sampling and a
+                    # check of the ranking: as a constraint, the projection bent rim grasps
+                    # until 39 of 60 picks of the target slipped or closed on nothing
+                    name = f"{dst} open above for the pour ({arm}) @{c.step}"
                     self.graph.spatial.append(SpatialFactor(
-                        f"{dst} open above for the pour ({arm}) @{c.step}", (str(grasp),),
-                        GraspClearOf(GRIPPER_BOXES_E, open_above(self.kinds[dst]),
-                                     GRIPPER_MARGIN), CW))
+                        name, (str(grasp),), GraspClearOf(GRIPPER_BOXES_E,
+                                                          open_above(self.kinds[dst]),
+                                                          GRIPPER_MARGIN), APART_WEIGHT))
+                    self.checks.append(name)
                     ks = KINDS[self.kinds[src]]
                     self.add_energy(
                         f"ee({arm}) clear of the tilted {src} @{c.step}",
@@ -903,4 +913,4 @@ def compile_task(task: TaskSpec, scene: SceneSpec, library: ModelLibrary) -> Com
         b.graph.validate()
     except SpecError as exc:
         raise SpecError(exc.problem, file=b.file, entry=exc.entry) from None
-    return CompiledTask(task, scene, b.graph, b.bindings, b.versions)
+    return CompiledTask(task, scene, b.graph, b.bindings, b.versions, checks=b.checks)
