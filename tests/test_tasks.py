@@ -129,11 +129,11 @@ def test_pour_keeps_the_space_above_the_target_free() -> None:
     rim = frame((0.027, -0.045, 0.042), (0.06, -0.08, -1.0), (0.88, 0.47, 0.02))
     handle = frame((0.054, 0.008, 0.028), (-0.71, -0.27, -0.65), (-0.25, 0.96, -0.14))
     assert energy(handle) <= CONSTRAINT_TOL < 100 * CONSTRAINT_TOL < energy(rim)
-    # a preference of the sampler, left out of the projection, and a check of the ranking
+    # left out of the sampler and the projection: a check of the ranking
     from gfc.eval.planner import checks_met
-    from gfc.tasks.compile import CONSTRAINT_WEIGHT
+    from gfc.tasks.compile import CHECK_WEIGHT, CONSTRAINT_WEIGHT
 
-    assert f.weight < CONSTRAINT_WEIGHT and ct.checks == [f.name]
+    assert f.weight == CHECK_WEIGHT < CONSTRAINT_WEIGHT and ct.checks == [f.name]
     layout = ct.graph.compile()
     samples = {n: np.tile(gm.pose_to_vec9(np.eye(4)), (2, 1)) if d == 9 else np.zeros((2, d))
                for n, d in ((n, ct.graph.nodes[n].dim) for n in layout.free_slices())}

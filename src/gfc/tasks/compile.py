@@ -82,6 +82,9 @@ UNCROSSED_MARGIN = 0.12
 #: the grippers-apart factors at a hand-over and a two-handed pick: preferences while sampling,
 #: not constraints of the projection (see skill_constraints)
 APART_WEIGHT = CONSTRAINT_WEIGHT / 2
+#: the weight of a factor that only the ranking checks (CompiledTask.checks): the sampler and
+#: the projection leave it alone
+CHECK_WEIGHT = 0.0
 #: rotation against position in the rigid factors: ‖ΔR‖²_F / 8 ≈ θ²/4 against (Δp / 0.5 m)²
 #: at 1 would let 0.1 rad pass for 1.5 cm; the executor allows 0.05 rad and 1 cm
 RIGID_ROT_WEIGHT = 4.0
@@ -195,7 +198,7 @@ class CompiledTask:
     bindings: list[list[StepBinding]]
     versions: list[dict[str, str]]     # after step k (0 = initial): "obj" / "ee(arm)" -> node
     holders: list[dict[str, str | None]] = field(default_factory=list)
-    #: preference factors (below CONSTRAINT_WEIGHT: the projection leaves them alone) whose
+    #: factors (of CHECK_WEIGHT: the sampler and the projection leave them alone) whose
     #: violation the planner's ranking counts as a failed check: pre-conditions that choose
     #: a mode of a skill's parameters (a mug held by its handle, not its rim), which a
     #: projection cannot reach from the other mode without wrecking the grasp
@@ -676,14 +679,15 @@ class _Builder:
                     # and the target's grasp leaves the space above its opening free: of
                     # Pour Cup's pours (20 trials) with the target held at its rim from
                     # above, 0 of 20 succeeded, the hand over the opening; held by the
-                    # handle from the side, 12 of 15. A preference while sampling and a
-                    # check of the ranking: as a constraint, the projection bent rim grasps
-                    # until 39 of 60 picks of the target slipped or closed on nothing
+                    # handle from the side, 12 of 15. A check of the ranking alone: as a
+                    # constraint, the projection bent rim grasps until 39 of 60 picks of the
+                    # target slipped or closed on nothing; as a preference while sampling
+                    # (APART_WEIGHT), 14 of 100 still did
                     name = f"{dst} open above for the pour ({arm}) @{c.step}"
                     self.graph.spatial.append(SpatialFactor(
                         name, (str(grasp),), GraspClearOf(GRIPPER_BOXES_E,
                                                           open_above(self.kinds[dst]),
-                                                          GRIPPER_MARGIN), APART_WEIGHT))
+                                                          GRIPPER_MARGIN), CHECK_WEIGHT))
                     self.checks.append(name)
                     ks = KINDS[self.kinds[src]]
                     self.add_energy(
