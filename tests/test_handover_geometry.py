@@ -421,65 +421,6 @@ def test_grasp_on_a_ring_wall_closes_across_it() -> None:
     assert e[0] == pytest.approx(got) and e[1] == 0.0
 
 
-def test_tilted_clear_follows_the_pours_tilt() -> None:
-    """TiltedClear's tilted source is the pour executor's tilt (of its 16 directions, the one
-    that leaves the lip nearest the target's axis: the lip within 1.2 cm of it, the rotation
-    within the directions' 22.5° spacing, in 5 random scenes). Its energy is GripperClear's
-    of that tilted pose: zero for a hand far off, positive for a hand where the tilted body
-    swings to, though the upright source keeps clear of it. Pour Cup compiles it on the right
-    hand, which holds the target."""
-    import torch
-
-    from gfc.compose.spatial import GripperClear, TiltedClear
-    from gfc.sim import predicates as pr
-    from gfc.sim.objects import KINDS
-    from gfc.skills.pour import TILT, _axis_angle
-    from gfc.skills.regrasp import GRIPPER_BOXES_E
-
-    ks, kd = KINDS["mug_pink"], KINDS["mug_green"]
-    energy = TiltedClear(GRIPPER_BOXES_E, ks.clearance_spheres_O(), 0.01, ks.point_O("opening"),
-                         kd.point_O("opening"), TILT)
-    upright = GripperClear(GRIPPER_BOXES_E, ks.clearance_spheres_O(), 0.01)
-    rng = np.random.default_rng(0)
-    n_unseen = 0
-
-    def t(X: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-        return torch.tensor(X[:3, 3])[None], torch.tensor(X[:3, :3])[None]
-
-    for _ in range(5):
-        X_d = gm.make((0.5, 0.0, 0.05), gm.rot_z(rng.uniform(-3, 3))[:3, :3])
-        ang = rng.uniform(-np.pi, np.pi)
-        X_s = gm.make(X_d[:3, 3] + [0.05 * np.cos(ang), 0.05 * np.sin(ang), 0.13],
-                      gm.rot_z(rng.uniform(-3, 3))[:3, :3])
-        a = pr.feature_point("mug_pink", "opening", X_s)
-        b = pr.feature_point("mug_green", "opening", X_d)
-        best = None
-        for th in np.linspace(0, np.pi, 8, endpoint=False):
-            for sign in (1.0, -1.0):
-                R = _axis_angle(np.array([np.cos(th), np.sin(th), 0.0]), sign * TILT)
-                X = gm.make(a) @ gm.make(R=R) @ gm.inverse(gm.make(a)) @ X_s
-                miss = float(np.linalg.norm(pr.lip_point("mug_pink", X)[:2] - b[:2]))
-                if best is None or miss < best[0]:
-                    best = (miss, X)
-        p, R = energy.tilted(t(X_d), t(X_s))
-        mine = gm.make(p[0].numpy(), R[0].numpy())
-        lip = pr.lip_point("mug_pink", mine)
-        assert np.linalg.norm(lip - pr.lip_point("mug_pink", best[1])) < 0.012
-        cos = (np.trace(best[1][:3, :3].T @ mine[:3, :3]) - 1) / 2
-        assert np.degrees(np.arccos(np.clip(cos, -1, 1))) <= 22.5   # one direction's step
-        assert np.linalg.norm(lip[:2] - b[:2]) < pr.MUG_RADIUS    # the lip over the target
-        # a hand pointing down at where the tilted body is, and one far off
-        body = mine[:3, 3]
-        X_hand = gm.make(body + [0.0, 0.0, 0.03], gm.rot_x(np.pi))
-        assert _e(energy, X_hand, X_d, X_s) > 0.0
-        n_unseen += _e(upright, X_hand, X_s) == 0.0
-        far = gm.make(X_d[:3, 3] + [0.0, 0.6, 0.3], gm.rot_x(np.pi))
-        assert _e(energy, far, X_d, X_s) == 0.0
-        x = torch.tensor(np.concatenate([gm.pose_to_vec9(X_hand), gm.pose_to_vec9(mine)])[None])
-        assert _e(energy, X_hand, X_d, X_s) == pytest.approx(float(upright.energy(x)[0]))
-    assert n_unseen >= 3, "the upright source should keep clear of most of these hands"
-
-
 def test_grasp_below_keeps_the_hand_under_the_struck_top() -> None:
     """GraspBelow on X_OG: a side grasp on the nail's shaft, its hand and fingers below the
     nail's top, costs nothing; the same grasp raised until the hand's top passes the top by

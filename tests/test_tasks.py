@@ -85,19 +85,6 @@ def test_pot_carry_is_rigid_and_parallel() -> None:
     assert len(task.steps[0]) == 2 and len(task.steps[1]) == 2
 
 
-def test_pour_keeps_the_target_hand_clear_of_the_tilted_source() -> None:
-    """Pour Cup's pour carries the tilted-source clearance on the hand that holds the target,
-    on (that hand, the target, the source) as they are before the pour."""
-    from gfc.compose.spatial import TiltedClear
-
-    task = load_task(task_path("pour_cup"))
-    ct = compile_task(task, make_task_scene("pour_cup", 0), StubLibrary())
-    (f,) = [f for f in ct.graph.spatial if isinstance(f.energy, TiltedClear)]
-    assert f.name == "ee(right) clear of the tilted mug_pink @3"
-    before = ct.versions[2]
-    assert f.nodes == (before["ee(right)"], before["mug_green"], before["mug_pink"])
-
-
 def test_pour_keeps_the_space_above_the_target_free() -> None:
     """The target's grasp leaves the space above its opening free: a rim grasp from above (of
     a Pour Cup plan) violates the factor, the handle grasp of a plan that poured meets it; the

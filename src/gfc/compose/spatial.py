@@ -15,7 +15,6 @@ quaternions q₁, q₂, the quaternion distance, without its sign ambiguity).
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Sequence
 
 import torch
@@ -44,8 +43,7 @@ def _rotate(R: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     return R @ v if v.ndim == 1 else (R @ v.unsqueeze(-1)).squeeze(-1)
 
 
-Pose = tuple[torch.Tensor, torch.Tensor]
-Poses = Sequence[Pose]
+Poses = Sequence[tuple[torch.Tensor, torch.Tensor]]
 
 
 def _stack_padded(rows: Sequence[torch.Tensor], fill: torch.Tensor, repeat: int
@@ -470,44 +468,6 @@ class GraspClearOf(GripperClear):
         ((pg, Rg),) = poses
         eye = torch.eye(3, dtype=pg.dtype).expand(pg.shape[0], 3, 3)
         return super().energy_poses([(pg, Rg), (torch.zeros_like(pg), eye)])
-
-
-class TiltedClear(GripperClear):
-    """GripperClear of a gripper (node A) and an object (node C) as Pour will leave it: turned
-    by ``angle`` about the horizontal axis through its point ``pivot_O`` that tips its +z away
-    from the target's point ``toward_O`` (node B), the tilt the pour's executor chooses to
-    bring the rim's lowest point over the target's opening. The body swings up over the
-    target, where the hand that holds the target by its rim is; the clearance of the upright
-    source does not see it. Nodes: (gripper, target, source)."""
-
-    n_nodes = 3
-
-    def __init__(self, boxes_E: Sequence[tuple[Sequence[float], Sequence[float]]],
-                 spheres_O: Sequence[tuple[Sequence[float], float]], margin: float,
-                 pivot_O: Sequence[float], toward_O: Sequence[float], angle: float) -> None:
-        super().__init__(boxes_E, spheres_O, margin)
-        self.pivot_O = tuple(float(v) for v in pivot_O)
-        self.toward_O = tuple(float(v) for v in toward_O)
-        self.angle = float(angle)
-
-    def tilted(self, target: Pose, source: Pose) -> Pose:
-        """The source's pose after the tilt (positions (N, 3), rotations (N, 3, 3))."""
-        (pt, Rt), (ps, Rs) = target, source
-        a = ps + _rotate(Rs, _t(self.pivot_O, ps))                    # the pivot, in W
-        b = pt + _rotate(Rt, _t(self.toward_O, pt))
-        u = (a - b)[:, :2]
-        u = u / (u.norm(dim=-1, keepdim=True) + 1e-9)                 # horizontal, from b
-        k = torch.stack([-u[:, 1], u[:, 0], torch.zeros_like(u[:, 0])], -1)   # z x u
-        K = torch.zeros(ps.shape[0], 3, 3, dtype=ps.dtype)            # [k]x
-        K[:, 0, 2], K[:, 1, 2] = k[:, 1], -k[:, 0]
-        K[:, 2, 0], K[:, 2, 1] = -k[:, 1], k[:, 0]
-        R = torch.eye(3, dtype=ps.dtype) + math.sin(self.angle) * K \
-            + (1.0 - math.cos(self.angle)) * (K @ K)                  # Rodrigues
-        return a + _rotate(R, ps - a), R @ Rs
-
-    def energy_poses(self, poses: Poses) -> torch.Tensor:
-        gripper, target, source = poses
-        return super().energy_poses([gripper, self.tilted(target, source)])
 
 
 class GraspClear(_PoseEnergy):

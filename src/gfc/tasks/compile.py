@@ -37,7 +37,6 @@ from gfc.compose.spatial import (
     RelativeIs,
     RestsFlat,
     SameRelativePose,
-    TiltedClear,
     Uncrossed,
     WithinReach,
     YawUpright,
@@ -666,36 +665,24 @@ class _Builder:
             self.add_energy(f"pour aligned @{c.step}",
                             pour_aligned(self.kinds[dst], self.kinds[src]),
                             (self.cur[dst], self.cur[src]), CW)
-            # the hand that holds the target clear of the source as the pour tilts it: of
-            # Pour Cup's pours (20 trials), 16 of 35 tilted the pink mug into the right arm;
-            # this term was zero for every pour that succeeded and above 8e-3 for every one
-            # of those collisions, on the planned poses
-            from gfc.skills.pour import TILT
             from gfc.skills.regrasp import GRIPPER_BOXES_E
 
             for arm, held in self.holding.items():
                 grasp = self.grasp.get(arm)
                 if held == dst and arm != c.arm and grasp is not None:
-                    # and the target's grasp leaves the space above its opening free: of
-                    # Pour Cup's pours (20 trials) with the target held at its rim from
-                    # above, 0 of 20 succeeded, the hand over the opening; held by the
-                    # handle from the side, 12 of 15. A check of the ranking alone: as a
-                    # constraint, the projection bent rim grasps until 39 of 60 picks of the
-                    # target slipped or closed on nothing; as a preference while sampling
-                    # (APART_WEIGHT), 14 of 100 still did
+                    # the target's grasp leaves the column above its opening free: of Pour
+                    # Cup's pours (20 trials) with the target held at its rim from above, 0
+                    # of 20 succeeded, the hand over the opening; held by the handle from
+                    # the side, 12 of 15. A check of the ranking alone: as a constraint, the
+                    # projection bent rim grasps until 39 of 60 picks of the target slipped
+                    # or closed on nothing; as a preference while sampling (APART_WEIGHT),
+                    # 14 of 100 still did
                     name = f"{dst} open above for the pour ({arm}) @{c.step}"
                     self.graph.spatial.append(SpatialFactor(
                         name, (str(grasp),), GraspClearOf(GRIPPER_BOXES_E,
-                                                          open_above(self.kinds[dst]),
-                                                          GRIPPER_MARGIN), CHECK_WEIGHT))
+                                                          open_above(self.kinds[dst]), 0.0),
+                        CHECK_WEIGHT))
                     self.checks.append(name)
-                    ks = KINDS[self.kinds[src]]
-                    self.add_energy(
-                        f"ee({arm}) clear of the tilted {src} @{c.step}",
-                        TiltedClear(GRIPPER_BOXES_E, ks.clearance_spheres_O(), GRIPPER_MARGIN,
-                                    ks.point_O("opening"),
-                                    KINDS[self.kinds[dst]].point_O("opening"), TILT),
-                        (self.cur[f"ee({arm})"], self.cur[dst], self.cur[src]), CW)
 
     def add_energy(self, name: str, energy: Any, nodes: tuple[str, ...], weight: float,
                    goal: bool = False) -> None:
@@ -818,20 +805,18 @@ GRASP_HOLD_DEPTH_KIND = {"mug_pink": 0.010, "mug_green": 0.010}
 GRASP_CENTRE_TOL = 0.01
 
 
-#: the height (m) of the space above a mug's opening that a pour into it needs free
+#: the height (m) of the column above a mug's opening that a pour into it needs free
 POUR_SPACE_HEIGHT = 0.20
 
 
 def open_above(kind: str) -> list[tuple[np.ndarray, float]]:
-    """Spheres (centres in O, radii) filling the space above a kind's opening: 2 cm spheres
-    3 cm apart, within the opening's radius, from 2 cm over the rim to POUR_SPACE_HEIGHT."""
+    """Spheres (centres in O, radii) filling the column above a kind's opening, where a pour's
+    lip and tilted body come: 2 cm spheres 3 cm apart on its axis, from 2 cm over the rim to
+    POUR_SPACE_HEIGHT. A hand on the rim from above lies across it; one on the handle from
+    the side does not (with the column 9 cm wide, some handle grasps whose pours succeeded
+    reached into it)."""
     top = np.asarray(KINDS[kind].point_O("opening"), dtype=float)
-    out = []
-    for z in np.arange(0.02, POUR_SPACE_HEIGHT + 1e-9, 0.03):
-        for x in (-0.03, 0.0, 0.03):
-            for y in (-0.03, 0.0, 0.03):
-                out.append((top + [x, y, z], 0.02))
-    return out
+    return [(top + [0.0, 0.0, z], 0.02) for z in np.arange(0.02, POUR_SPACE_HEIGHT + 1e-9, 0.03)]
 
 
 def grasp_clear(kind: str) -> GraspClear:
