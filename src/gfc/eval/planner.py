@@ -87,9 +87,9 @@ def constraints_met(layout: Layout, samples: dict[str, np.ndarray],
 
 def checks_met(compiled: CompiledTask, layout: Layout, samples: dict[str, np.ndarray],
                tol: float = CONSTRAINT_TOL) -> np.ndarray:
-    """(N,) bool: every factor the task lists as a check (``CompiledTask.checks``: preferences
-    the projection leaves alone, such as the pour's target held clear of its opening) within
-    ``tol`` of satisfied."""
+    """(N,) bool: every factor the task lists as a check (``CompiledTask.checks``: factors
+    neither the sampler nor the projection acts on, such as the pour's target held clear of
+    the column above its opening) within ``tol`` of satisfied."""
     xf = _full(layout, samples)
     ok = torch.ones(xf.shape[0], dtype=torch.bool)
     names = set(compiled.checks)

@@ -674,9 +674,9 @@ class _Builder:
                     # Cup's pours (20 trials) with the target held at its rim from above, 0
                     # of 20 succeeded, the hand over the opening; held by the handle from
                     # the side, 12 of 15. A check of the ranking alone: as a constraint, the
-                    # projection bent rim grasps until 39 of 60 picks of the target slipped
+                    # projection bent rim grasps until 33 of 70 picks of the target slipped
                     # or closed on nothing; as a preference while sampling (APART_WEIGHT),
-                    # 14 of 100 still did
+                    # 15 of 100 still did
                     name = f"{dst} open above for the pour ({arm}) @{c.step}"
                     self.graph.spatial.append(SpatialFactor(
                         name, (str(grasp),), GraspClearOf(GRIPPER_BOXES_E,
