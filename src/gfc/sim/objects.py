@@ -37,7 +37,9 @@ class Part:
     #: for a segment of a ring wall, the ring's centre (design frame; its axis along z): a
     #: grasp on the part closes along the ring's radius through the grasp. Closed along the
     #: ring's tangent, the fingers met the wall outside it at glancing angles (Pour Cup, 20
-    #: trials: 17 of 21 such mug grasps slipped, none held)
+    #: trials: 17 of 21 such mug grasps slipped, none held). The mugs' walls only: with the
+    #: pot's too, Pot Reorientation fell from 96% to 91% (any of the top 5, 100 trials), its
+    #: two radial hands meeting over the pot (43 of 500 picks)
     ring_centre: tuple[float, float, float] | None = None
 
 
@@ -137,13 +139,13 @@ def _inertia(kind: ObjectKind) -> list[float]:
 
 
 def _ring(radius: float, height: float, z0: float, n: int, thick: float, mass: float,
-          name: str) -> list[Part]:
+          name: str, radial_grasp: bool = True) -> list[Part]:
     """n box segments approximating a cylindrical wall from z0 to z0 + height."""
     seg = 2 * radius * np.tan(np.pi / n) + 0.002
     return [Part("box", (thick, seg, height),
                  (radius * np.cos(a), radius * np.sin(a), z0 + height / 2), mass / n,
                  (0.0, 0.0, float(a)), f"{name}{i}",
-                 ring_centre=(0.0, 0.0, z0 + height / 2))
+                 ring_centre=(0.0, 0.0, z0 + height / 2) if radial_grasp else None)
             for i, a in enumerate(np.linspace(0, 2 * np.pi, n, endpoint=False))]
 
 
@@ -201,7 +203,7 @@ def _kinds() -> dict[str, ObjectKind]:
     hy = POT_RADIUS + 0.04
     k["pot"] = ObjectKind("pot", (
         Part("cylinder", (POT_RADIUS + 0.004, 0.01), (0, 0, 0.005), 0.3, name="base"),
-        *_ring(POT_RADIUS, POT_HEIGHT - 0.01, 0.01, 12, 0.008, 0.5, "wall"),
+        *_ring(POT_RADIUS, POT_HEIGHT - 0.01, 0.01, 12, 0.008, 0.5, "wall", radial_grasp=False),
         Part("box", (0.03, 0.07, 0.02), (0, hy, POT_HEIGHT - 0.02), 0.05, name="handle+y"),
         Part("box", (0.03, 0.07, 0.02), (0, -hy, POT_HEIGHT - 0.02), 0.05, name="handle-y"),
     ), (0.5, 0.5, 0.55, 1), points={"handle+y": (0, hy, POT_HEIGHT - 0.02),
