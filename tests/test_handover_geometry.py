@@ -381,13 +381,6 @@ def test_grasp_on_a_ring_wall_closes_across_it() -> None:
     from gfc.sim.objects import KINDS, MUG_RADIUS
     from gfc.tasks.compile import grasp_clear
 
-    def frame(p: tuple[float, ...], approach: tuple[float, ...], close: tuple[float, ...]
-              ) -> np.ndarray:
-        z = np.asarray(approach, float) / np.linalg.norm(approach)
-        y = np.asarray(close, float) - np.dot(close, z) * z
-        y /= np.linalg.norm(y)
-        return gm.make(p, np.stack([np.cross(y, z), y, z], 1))
-
     mug = KINDS["mug_pink"]
     rings = part_rings_O(mug)
     names = [p.name for p in mug.parts]
@@ -401,10 +394,10 @@ def test_grasp_on_a_ring_wall_closes_across_it() -> None:
     centre = np.asarray(rings[walls[0]])
     for deg in (180.0, 198.0):                 # at wall5's middle, and between wall5 and 6
         u = np.array([np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg)), 0.0])
-        radial = frame(tuple(centre + MUG_RADIUS * u + [0, 0, z - centre[2]]), (0, 0, -1),
+        radial = gm.grasp_frame(tuple(centre + MUG_RADIUS * u + [0, 0, z - centre[2]]), (0, 0, -1),
                        tuple(u))
         assert _e(holding, radial) == 0.0
-    slipped = frame((-0.011, 0.057, 0.048), (0.0, -0.22, -0.98), (-1.0, 0.05, -0.01))
+    slipped = gm.grasp_frame((-0.011, 0.057, 0.048), (0.0, -0.22, -0.98), (-1.0, 0.05, -0.01))
     got = _e(holding, slipped)
     holding.sq = holding.sq * 0.0                   # no ring segments: the energy before
     before = _e(holding, slipped)

@@ -96,13 +96,6 @@ def test_pour_keeps_the_space_above_the_target_free() -> None:
     from gfc.compose.spatial import GraspClearOf
     from gfc.eval.planner import CONSTRAINT_TOL
 
-    def frame(p: tuple[float, ...], approach: tuple[float, ...], close: tuple[float, ...]
-              ) -> np.ndarray:
-        z = np.asarray(approach, float) / np.linalg.norm(approach)
-        y = np.asarray(close, float) - np.dot(close, z) * z
-        y /= np.linalg.norm(y)
-        return gm.make(p, np.stack([np.cross(y, z), y, z], 1))
-
     task = load_task(task_path("pour_cup"))
     ct = compile_task(task, make_task_scene("pour_cup", 0), StubLibrary())
     (f,) = [f for f in ct.graph.spatial if isinstance(f.energy, GraspClearOf)]
@@ -113,8 +106,8 @@ def test_pour_keeps_the_space_above_the_target_free() -> None:
     def energy(X: np.ndarray) -> float:
         return float(f.energy.energy(torch.tensor(gm.pose_to_vec9(X))[None])[0])
 
-    rim = frame((0.027, -0.045, 0.042), (0.06, -0.08, -1.0), (0.88, 0.47, 0.02))
-    handle = frame((0.054, 0.008, 0.028), (-0.71, -0.27, -0.65), (-0.25, 0.96, -0.14))
+    rim = gm.grasp_frame((0.027, -0.045, 0.042), (0.06, -0.08, -1.0), (0.88, 0.47, 0.02))
+    handle = gm.grasp_frame((0.054, 0.008, 0.028), (-0.71, -0.27, -0.65), (-0.25, 0.96, -0.14))
     assert energy(handle) <= CONSTRAINT_TOL < 100 * CONSTRAINT_TOL < energy(rim)
     # left out of the sampler and the projection: a check of the ranking
     from gfc.eval.planner import checks_met

@@ -193,6 +193,17 @@ def to_pybullet(X: ArrayLike) -> tuple[list[float], list[float]]:
 
 
 # ----------------------------------------------------------------------------- 9-vector
+def grasp_frame(p: ArrayLike, approach: ArrayLike, closing: ArrayLike) -> Array:
+    """A gripper pose at ``p`` whose z axis is ``approach`` and whose y axis (the fingers'
+    closing axis) is ``closing`` made orthogonal to it (Gram–Schmidt); x = y × z."""
+    z = np.asarray(approach, dtype=float)
+    z = z / np.linalg.norm(z)
+    y = np.asarray(closing, dtype=float)
+    y = y - (y @ z) * z
+    y = y / np.linalg.norm(y)
+    return make(p, np.stack([np.cross(y, z), y, z], axis=1))
+
+
 def pose_to_vec9(X: ArrayLike) -> Array:
     """(..., 4, 4) pose -> (..., 9) ``[p / POS_SCALE, R[:, 0], R[:, 1]]``."""
     X = np.asarray(X, dtype=float)

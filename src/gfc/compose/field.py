@@ -233,8 +233,8 @@ class ComposedField:
         out = torch.zeros_like(xf)
         auto = []
         for term in self.layout.spatial if terms is None else terms:
-            if term.goal and not goals:
-                continue
+            if (term.goal and not goals) or term.weight == 0.0:
+                continue             # weight 0: a ranking check only (CompiledTask.checks)
             w = annealed_weight(term.weight, sigma, len(term.energy.node_dims))
             grad = getattr(term.energy, "grad", None)
             if grad is not None:

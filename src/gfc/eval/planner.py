@@ -71,18 +71,24 @@ def goal_energies(layout: Layout, result: SampleResult) -> np.ndarray:
     return total.numpy().astype(np.float64)
 
 
+def _terms_met(layout: Layout, samples: dict[str, np.ndarray], keep: Any, tol: float
+               ) -> np.ndarray:
+    """(N,) bool: every spatial term for which ``keep(term)`` holds within ``tol``."""
+    xf = _full(layout, samples)
+    ok = torch.ones(xf.shape[0], dtype=torch.bool)
+    for term in layout.spatial:
+        if keep(term):
+            ok &= term.energy.energy(xf[:, term.idx]).detach() <= tol
+    return ok.numpy()
+
+
 def constraints_met(layout: Layout, samples: dict[str, np.ndarray],
                     min_weight: float = CONSTRAINT_WEIGHT, tol: float = CONSTRAINT_TOL
                     ) -> np.ndarray:
     """(N,) bool: every constraint (a non-goal spatial factor of weight >= ``min_weight``)
     within ``tol`` of satisfied. After the projection a violated one is a conflict the plan
     cannot resolve (two grasps too close on the handle for the hand-over distance, say)."""
-    xf = _full(layout, samples)
-    ok = torch.ones(xf.shape[0], dtype=torch.bool)
-    for term in layout.spatial:
-        if not term.goal and term.weight >= min_weight:
-            ok &= term.energy.energy(xf[:, term.idx]).detach() <= tol
-    return ok.numpy()
+    return _terms_met(layout, samples, lambda t: not t.goal and t.weight >= min_weight, tol)
 
 
 def checks_met(compiled: CompiledTask, layout: Layout, samples: dict[str, np.ndarray],
@@ -90,13 +96,8 @@ def checks_met(compiled: CompiledTask, layout: Layout, samples: dict[str, np.nda
     """(N,) bool: every factor the task lists as a check (``CompiledTask.checks``: factors
     neither the sampler nor the projection acts on, such as the pour's target held clear of
     the column above its opening) within ``tol`` of satisfied."""
-    xf = _full(layout, samples)
-    ok = torch.ones(xf.shape[0], dtype=torch.bool)
     names = set(compiled.checks)
-    for term in layout.spatial:
-        if term.name in names:
-            ok &= term.energy.energy(xf[:, term.idx]).detach() <= tol
-    return ok.numpy()
+    return _terms_met(layout, samples, lambda t: t.name in names, tol)
 
 
 #: goal energies (Σ w·d) below this count as the goal met, and tie: 3.5 mm at w = 2000
