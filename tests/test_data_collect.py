@@ -163,7 +163,7 @@ def test_a_chunk_without_successes_loads_with_the_others(tmp_path: Path):
 def test_mug_handle_grasps_come_from_outside_with_the_handle_between_the_fingers():
     """A mug's handle is a vertical bar: proposals approach it from outside (level to 45° from
     above), the handle lies between the open fingers, and no finger overlaps the mug's wall;
-    the Pick proposals grasp it about a third of the time."""
+    the Pick proposals grasp it more often than not."""
     from gfc.data.episodes import is_bar, propose_bar_grasp, propose_grasp
     from gfc.sim.objects import KINDS
     from gfc.skills.regrasp import GRIPPER_BOXES_E
@@ -189,7 +189,7 @@ def test_mug_handle_grasps_come_from_outside_with_the_handle_between_the_fingers
     for _ in range(300):
         G = propose_grasp("mug_green", rng)
         on_handle += np.linalg.norm(G[:2, 3] - X_OH[:2, 3]) < 0.02 and abs(G[2, 2]) < 0.75
-    assert 0.2 < on_handle / 300 < 0.5
+    assert 0.5 < on_handle / 300 < 0.8
 
 
 def test_nail_shaft_grasps_from_every_side_below_the_head():

@@ -297,9 +297,12 @@ BROAD_PICK = 0.15  # share of Pick proposals drawn from Pick.propose (anywhere i
 SOLID_KINDS = ("cube", "hammer", "nail", "lid", "hook")
 #: extra weight of a part in the choice of where to grasp, on top of its length: a pot is
 #: carried by two hands at its handles (two hands on its rim collide over its centre), and
-#: by length the handles get one grasp in ten
-PART_WEIGHT = {("pot", "handle"): 6.0, ("mug_pink", "handle"): 12.0,
-               ("mug_green", "handle"): 12.0, ("nail", "shaft"): 4.0}
+#: by length the handles get one grasp in ten; a mug is held by its handle, which leaves its
+#: opening free and holds when it is tilted (at 12, 31% of the proposals and 23% of the
+#: successes were on the handle, and the models sampled it about one time in five; at 60,
+#: 60% and 52-56%)
+PART_WEIGHT = {("pot", "handle"): 6.0, ("mug_pink", "handle"): 60.0,
+               ("mug_green", "handle"): 60.0, ("nail", "shaft"): 4.0}
 #: a part no wider than this across both horizontal sides and taller than wide is a vertical
 #: bar (a mug's handle): grasped from outside, fingers closing across it
 BAR_WIDTH = 0.02
