@@ -5,7 +5,14 @@ Edge checking: OMPL's discrete motion validator checks states every
 at most ``EDGE_STEP`` rad apart (L2 over the 7 joints). No point of an arm or of what it holds is
 farther than ~1.1 m from any joint axis, so a step moves every point by at most
 ``sqrt(7) * 1.1 * EDGE_STEP`` ≈ 0.9 cm: less than a 1 cm wall plus a finger's thickness, so no
-wall of 1 cm can be jumped over (tests/test_sim_motion.py checks one).
+wall of 1 cm can be jumped over (tests/test_sim_world.py checks one).
+
+The planner searches with edges checked at ``COARSE_EDGE_STEP`` first and checks every edge of
+the path it finds at ``EDGE_STEP``; only a path that fails that check is searched for again at
+``EDGE_STEP``, in the time left. At ``EDGE_STEP`` throughout, an extension of 0.6 rad costs 200
+collision checks (about 12 ms), and RRT-Connect ran out of its 3 s on paths it finds at the
+coarse step: of 6 Pour Cup carries that had failed so, 4 found a path in 3 s (4 in 20 s at
+``EDGE_STEP``).
 """
 
 from __future__ import annotations
@@ -20,6 +27,8 @@ from gfc.sim.arm import Q_HIGH, Q_LOW, Q_MARGIN
 from gfc.sim.planning import PlanningScene, Query
 
 EDGE_STEP = 0.003  # rad
+#: the planner's first pass checks edges this finely (rad); its path is then checked at EDGE_STEP
+COARSE_EDGE_STEP = 0.02
 #: transit clearance: away from its endpoints a path keeps this distance (m) from obstacles, so
 #: that tracking errors under load do not touch what the plan avoided
 CLEARANCE = 0.01
@@ -109,7 +118,6 @@ def plan_joint_path(ps: PlanningScene, arm: str, q_start: Array, q_goal: Array, 
 
         ss.setStateValidityChecker(valid)
         si = ss.getSpaceInformation()
-        si.setStateValidityCheckingResolution(EDGE_STEP / space.getMaximumExtent())
         start, goal = space.allocState(), space.allocState()
         for i in range(7):
             start[i] = float(q_start[i])
@@ -118,16 +126,28 @@ def plan_joint_path(ps: PlanningScene, arm: str, q_start: Array, q_goal: Array, 
         planner = og.RRTConnect(si)
         planner.setRange(0.6)
         ss.setPlanner(planner)
-        solved = ss.solve(timeout)
-        if not solved or not ss.haveExactSolutionPath():
-            return PlanResult(None, f"no collision-free path found in {timeout:.1f} s")
-        if simplify > 0:
-            ss.simplifySolution(simplify)
-        p = ss.getSolutionPath()
-        path = [np.array([p.getState(k)[i] for i in range(7)]) for k in range(p.getStateCount())]
-        path[0], path[-1] = q_start, q_goal
-        STATS.solved += 1
-        return PlanResult(path)
+        # coarse edges first, then every edge of the result at EDGE_STEP; a coarse path that
+        # fails the fine check is planned again at EDGE_STEP in the time left
+        for step in (COARSE_EDGE_STEP, EDGE_STEP):
+            left = timeout - (time.perf_counter() - t0)
+            if left <= 0:
+                break
+            si.setStateValidityCheckingResolution(step / space.getMaximumExtent())
+            ss.clear()
+            solved = ss.solve(left)
+            if not solved or not ss.haveExactSolutionPath():
+                break
+            if simplify > 0:
+                ss.simplifySolution(simplify)
+            p = ss.getSolutionPath()
+            path = [np.array([p.getState(k)[i] for i in range(7)])
+                    for k in range(p.getStateCount())]
+            path[0], path[-1] = q_start, q_goal
+            if step == EDGE_STEP or all(_edge_ok(ok, a, b) for a, b in
+                                        zip(path[:-1], path[1:], strict=True)):
+                STATS.solved += 1
+                return PlanResult(path)
+        return PlanResult(None, f"no collision-free path found in {timeout:.1f} s")
     finally:
         STATS.seconds += time.perf_counter() - t0
 
