@@ -160,6 +160,35 @@ def test_one_cm_wall_cannot_be_skipped():
             assert edge_free(ps, "left", a, b, query)
 
 
+class _SlabScene:
+    """A joint-space obstacle: a slab 5 mrad thick across joint 0 at 0.511 rad, with a hole
+    where joint 1 lies in [0.3, 0.6]; the planner's coarse edges step over the slab."""
+
+    def __init__(self) -> None:
+        self.checks = 0
+
+    def free(self, qs: dict, query: Query) -> bool:
+        self.checks += 1
+        q = qs["left"]
+        return not (0.511 <= q[0] <= 0.516 and not 0.3 <= q[1] <= 0.6)
+
+
+def test_a_coarse_path_through_a_thin_obstacle_is_planned_again_finely():
+    from gfc.sim.motion import COARSE_EDGE_STEP, EDGE_STEP, _edge_ok
+
+    ps = _SlabScene()
+    q0, q1 = np.zeros(7), np.r_[1.0, np.zeros(6)]
+    query = Query(("left",))
+    assert _edge_ok(lambda q: ps.free({"left": q}, query), q0, q1, COARSE_EDGE_STEP)
+    assert not _edge_ok(lambda q: ps.free({"left": q}, query), q0, q1, EDGE_STEP)
+    res = plan_joint_path(ps, "left", q0, q1, query, timeout=10.0)  # type: ignore[arg-type]
+    assert res.path is not None, res.reason
+    assert all(_edge_ok(lambda q: ps.free({"left": q}, query), a, b, EDGE_STEP)
+               for a, b in zip(res.path[:-1], res.path[1:], strict=True))
+    crossing = [q for q in res.path if 0.3 <= q[1] <= 0.6]
+    assert crossing, "the path goes through the hole"
+
+
 def test_render_shows_a_scene(hammer_world, tmp_path):
     img = render_rgb(hammer_world, 640, 480)
     assert img.shape == (480, 640, 3)
