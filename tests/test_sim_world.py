@@ -164,11 +164,7 @@ class _SlabScene:
     """A joint-space obstacle: a slab 5 mrad thick across joint 0 at 0.511 rad, with a hole
     where joint 1 lies in [0.3, 0.6]; the planner's coarse edges step over the slab."""
 
-    def __init__(self) -> None:
-        self.checks = 0
-
     def free(self, qs: dict, query: Query) -> bool:
-        self.checks += 1
         q = qs["left"]
         return not (0.511 <= q[0] <= 0.516 and not 0.3 <= q[1] <= 0.6)
 
