@@ -175,11 +175,15 @@ def test_a_coarse_path_through_a_thin_obstacle_is_planned_again_finely():
     ps = _SlabScene()
     q0, q1 = np.zeros(7), np.r_[1.0, np.zeros(6)]
     query = Query(("left",))
-    assert _edge_ok(lambda q: ps.free({"left": q}, query), q0, q1, COARSE_EDGE_STEP)
-    assert not _edge_ok(lambda q: ps.free({"left": q}, query), q0, q1, EDGE_STEP)
+
+    def free(q: np.ndarray) -> bool:
+        return ps.free({"left": q}, query)
+
+    assert _edge_ok(free, q0, q1, COARSE_EDGE_STEP)
+    assert not _edge_ok(free, q0, q1, EDGE_STEP)
     res = plan_joint_path(ps, "left", q0, q1, query, timeout=10.0)  # type: ignore[arg-type]
     assert res.path is not None, res.reason
-    assert all(_edge_ok(lambda q: ps.free({"left": q}, query), a, b, EDGE_STEP)
+    assert all(_edge_ok(free, a, b, EDGE_STEP)
                for a, b in zip(res.path[:-1], res.path[1:], strict=True))
     crossing = [q for q in res.path if 0.3 <= q[1] <= 0.6]
     assert crossing, "the path goes through the hole"
