@@ -422,6 +422,33 @@ def test_placing_gripper_must_clear_the_table() -> None:
     assert placements_clear(ct, samples).tolist() == [True, False]
 
 
+def test_placing_gripper_must_clear_the_box_walls_on_its_way_down() -> None:
+    """The scripted placement into the hammer's box lowers the hand between the walls; the
+    same placement 6 cm toward a long wall brings the gripper onto it, and the planner's
+    check flags that candidate."""
+    from gfc.eval.planner import placements_clear
+    from gfc.sim.world import World
+    from gfc.skills.place import gripper_clears_walls, target_frame
+    from gfc.skills.scripted import HAMMER_TAIL
+
+    scene = make_task_scene("hammer_place", 0)
+    with World(scene) as w:
+        X_WT = target_frame(w, "box")
+    X_box = scene.object("box").X_WO
+    good = X_WT @ gm.make((0.079, 0.0, 0.02)) @ HAMMER_TAIL
+    near_wall = X_WT @ gm.make((0.079, 0.06, 0.02)) @ HAMMER_TAIL
+    assert gripper_clears_walls(good, "hammer_box", X_box)
+    assert not gripper_clears_walls(near_wall, "hammer_box", X_box)
+    # 6 cm higher, the gripper passes over the wall
+    assert gripper_clears_walls(gm.make((0, 0, 0.06)) @ near_wall, "hammer_box", X_box)
+    task = load_task(task_path("hammer_place"))
+    ct = compile_task(task, scene, StubLibrary())
+    place = next(b for bs in ct.bindings for b in bs if b.call.skill == "place")
+    samples = {n: np.zeros((2, ct.graph.nodes[n].dim)) for n in ct.graph.free_nodes()}
+    samples[place.nodes["effect_ee"]] = gm.pose_to_vec9(np.stack([good, near_wall]))
+    assert placements_clear(ct, samples).tolist() == [True, False]
+
+
 def test_ranking_counts_unmet_constraints() -> None:
     """A candidate the projection left with a violated constraint (weight >= CONSTRAINT_WEIGHT)
     is flagged; lighter factors (preferences) and goals are not constraints."""

@@ -175,11 +175,16 @@ def handovers_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> n
     return ok
 
 
+#: the object kinds a Place can put something into
+BOX_KINDS = ("box", "hammer_box")
+
+
 def placements_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> np.ndarray:
     """(N,) bool: at every Place, the releasing gripper keeps clear of the table
-    (:func:`gfc.skills.place.gripper_clears_table`; geometry of the sampled nodes only, no
-    simulator)."""
-    from gfc.skills.place import gripper_clears_table
+    (:func:`gfc.skills.place.gripper_clears_table`) and, into a box, of the box's walls on its
+    way down (:func:`gfc.skills.place.gripper_clears_walls`); geometry of the sampled nodes
+    only, no simulator."""
+    from gfc.skills.place import covering, gripper_clears_table, gripper_clears_walls
 
     n = next(iter(samples.values())).shape[0]
     ok = np.ones(n, dtype=bool)
@@ -189,6 +194,12 @@ def placements_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> 
                 X_WE = np.broadcast_to(compiled.node_pose(b.nodes["effect_ee"], samples),
                                        (n, 4, 4))
                 ok &= [gripper_clears_table(X_WE[i]) for i in range(n)]
+                target = b.call.args["target"]
+                kind_t = compiled.scene.object(target).kind if target != "table" else "table"
+                kind_o = compiled.scene.object(b.call.args["obj"]).kind
+                if kind_t in BOX_KINDS and not covering(kind_o, kind_t):
+                    X_W_box = compiled.scene.object(target).X_WO
+                    ok &= [gripper_clears_walls(X_WE[i], kind_t, X_W_box) for i in range(n)]
     return ok
 
 
