@@ -424,8 +424,8 @@ def test_placing_gripper_must_clear_the_table() -> None:
 
 def test_placing_gripper_must_clear_the_box_walls_on_its_way_down() -> None:
     """The scripted placement into the hammer's box lowers the hand between the walls; the
-    same placement 6 cm toward a long wall brings the gripper onto it, and the planner's
-    check flags that candidate."""
+    same placement 6 cm toward a long wall brings the gripper onto it: the planner's check
+    flags that candidate, and the sampler's factor on the grasp and placement costs it."""
     from gfc.eval.planner import placements_clear
     from gfc.sim.world import World
     from gfc.skills.place import gripper_clears_walls, target_frame
@@ -443,10 +443,19 @@ def test_placing_gripper_must_clear_the_box_walls_on_its_way_down() -> None:
     assert gripper_clears_walls(gm.make((0, 0, 0.06)) @ near_wall, "hammer_box", X_box)
     task = load_task(task_path("hammer_place"))
     ct = compile_task(task, scene, StubLibrary())
-    place = next(b for bs in ct.bindings for b in bs if b.call.skill == "place")
+    acts = {b.call.skill: b for bs in ct.bindings for b in bs}
+    place, reg = acts["place"], acts["regrasp"]
     samples = {n: np.zeros((2, ct.graph.nodes[n].dim)) for n in ct.graph.free_nodes()}
     samples[place.nodes["effect_ee"]] = gm.pose_to_vec9(np.stack([good, near_wall]))
     assert placements_clear(ct, samples).tolist() == [True, False]
+    # the sampler's factor on the placed object and the grasp it is released from: zero
+    # between the walls, positive against one
+    samples[place.nodes["effect_obj"]] = gm.pose_to_vec9(np.stack([
+        X_WT @ gm.make((0.079, 0.0, 0.02)), X_WT @ gm.make((0.079, 0.06, 0.02))]))
+    samples[str(reg.action)][:] = gm.pose_to_vec9(HAMMER_TAIL)
+    e = _spatial_energies(ct, samples)
+    walls = e[next(k for k in e if k.startswith("hand between the walls of box"))]
+    assert walls[0] == 0.0 < 1e-4 < walls[1]          # over 1 cm deep in the wall
 
 
 def test_ranking_counts_unmet_constraints() -> None:
