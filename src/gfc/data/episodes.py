@@ -59,12 +59,6 @@ FACING_HANDOVER_KINDS = ("cube",)
 HANDOVER_FACING_YAW = 0.5
 HANDOVER_FACING_TILT = 0.6
 OPPOSING_SHARE = 0.85
-#: kinds whose hand-over data keeps only the hand-overs whose grasp then carries the object
-#: (run_regrasp). A hammer held far from its head's weight turns in the fingers: in Hammer
-#: Place (20 trials), 29 of the 81 hand-overs that were executed had the hammer slip in the
-#: receiving hand, 10 in the hand-over itself and 19 in the Place after it, although the
-#: collected hand-overs that settled for 60 steps had slipped in 5 of 303
-HOLD_TEST_KINDS = ("hammer",)
 BOX_KINDS = ("box", "hammer_box")
 
 
@@ -664,54 +658,32 @@ class _Chunk:
 
     def run_regrasp(self, attempts: int) -> None:
         """Real hand-overs: the giver holds the object over the shared strip, the receiver
-        grasps it with a proposal clear of the giver's gripper, the giver lets go. The receiver
-        then carries the object to the next hand-over pose (HOLD_TEST_KINDS): the transition
-        counts only if the object stays in its hand through that carry. A success hands the
-        roles over, so the next attempt starts from the object in the other hand, already at
-        its hand-over pose."""
+        grasps it with a proposal clear of the giver's gripper, the giver lets go. A success
+        hands the roles over, so the next attempt starts from the object in the other hand."""
         w, key, obj = self.world, self.key, self.key.obj
         giver = "left"
-        carried = False
         done = 0
         while done < attempts:
             if not self.holds(giver, obj):
                 giver = layout(w, key, self.rng)
-                carried = False
                 if not self.setup_pick(giver, obj, self._grasp_sampler(w.kinds[obj])):
                     done += 1
                     continue
-            if not carried and not self.handover_pose(giver, obj):
+            if not self.handover_pose(giver, obj):
                 done += 1
                 continue
-            carried = False
             receiver = w.other(giver)
             pre = {"pre_obj": obj_B(w, receiver, obj),
                    "pre_other_ee": vec_B(w, receiver, w.ee_pose(giver))}
             X_OG = self.propose_regrasp(receiver, obj)
             o = ReGrasp.execute(w, receiver, obj, X_OG)
-            done += 1
-            effect = {"effect_ee": ee_B(w, receiver)}
-            grasp = self.measured_grasp(receiver) if o.ok else None
-            if o.ok and w.kinds[obj] in HOLD_TEST_KINDS:
-                o, carried = self.hold_test(receiver, obj, o)
             self.count(o)
+            done += 1
             if o.ok:
-                self.record(receiver, pre | {"action": gm.pose_to_vec9(X_OG)} | effect, grasp)
+                self.record(receiver, pre | {"action": gm.pose_to_vec9(X_OG),
+                                             "effect_ee": ee_B(w, receiver)},
+                            self.measured_grasp(receiver))
                 giver = receiver
-
-    def hold_test(self, arm: str, obj: str, o: SkillOutcome) -> tuple[SkillOutcome, bool]:
-        """After a hand-over: ``arm`` carries ``obj`` to the next hand-over pose. The outcome
-        ``o`` stands if it still holds the object after the carry (and whether the carry was
-        made); a slip turns it into a Type 3 failure, and no reachable carry into a Type 2."""
-        moved = self.handover_pose(arm, obj)
-        if not self.holds(arm, obj):
-            self.world.held[arm] = None
-            return SkillOutcome(o.skill, Status.TYPE3,
-                                f"{obj} slipped in the carry after the hand-over"), False
-        if not moved:
-            return SkillOutcome(o.skill, Status.TYPE2,
-                                "no carry after the hand-over reached its pose"), False
-        return o, True
 
 
 def run_chunk(key: ModelKey, chunk: int, seed: int, attempts: int) -> ChunkResult:
