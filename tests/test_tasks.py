@@ -423,9 +423,10 @@ def test_placing_gripper_must_clear_the_table() -> None:
 
 
 def test_placing_gripper_must_clear_the_box_walls_on_its_way_down() -> None:
-    """The scripted placement into the hammer's box lowers the hand between the walls; the
-    same placement 6 cm toward a long wall brings the gripper onto it: the planner's check
-    flags that candidate, and the sampler's factor on the grasp and placement costs it."""
+    """The scripted placement into the hammer's box keeps the hand over the rim; the same
+    placement held 1 cm lower on the handle brings the 21 cm hand below the rim, between walls
+    20 cm apart: the planner's check flags that candidate, and the sampler's factor on the
+    grasp and placement costs it."""
     from gfc.eval.planner import placements_clear
     from gfc.sim.world import World
     from gfc.skills.place import gripper_clears_walls, target_frame
@@ -435,12 +436,16 @@ def test_placing_gripper_must_clear_the_box_walls_on_its_way_down() -> None:
     with World(scene) as w:
         X_WT = target_frame(w, "box")
     X_box = scene.object("box").X_WO
+    low = gm.make((0.0, 0.0, -0.01)) @ HAMMER_TAIL          # 1 cm lower on the handle
     good = X_WT @ gm.make((0.079, 0.0, 0.02)) @ HAMMER_TAIL
-    near_wall = X_WT @ gm.make((0.079, 0.06, 0.02)) @ HAMMER_TAIL
+    near_wall = X_WT @ gm.make((0.079, 0.0, 0.02)) @ low
     assert gripper_clears_walls(good, "hammer_box", X_box)
     assert not gripper_clears_walls(near_wall, "hammer_box", X_box)
-    # 6 cm higher, the gripper passes over the wall
-    assert gripper_clears_walls(gm.make((0, 0, 0.06)) @ near_wall, "hammer_box", X_box)
+    # the same low grasp at the box's centre, turned a quarter turn: the hand's 21 cm then
+    # lie along the box's 36 cm and fit between the walls (the check is the hand's only)
+    turned = X_WT @ gm.make((0.0, 0.17, 0.02), gm.rot_z(np.pi / 2)) @ low
+    assert np.linalg.norm(gm.position(turned)[:2] - gm.position(X_WT)[:2]) < 0.01
+    assert gripper_clears_walls(turned, "hammer_box", X_box)
     task = load_task(task_path("hammer_place"))
     ct = compile_task(task, scene, StubLibrary())
     acts = {b.call.skill: b for bs in ct.bindings for b in bs}
@@ -450,9 +455,8 @@ def test_placing_gripper_must_clear_the_box_walls_on_its_way_down() -> None:
     assert placements_clear(ct, samples).tolist() == [True, False]
     # the sampler's factor on the placed object and the grasp it is released from: zero
     # between the walls, positive against one
-    samples[place.nodes["effect_obj"]] = gm.pose_to_vec9(np.stack([
-        X_WT @ gm.make((0.079, 0.0, 0.02)), X_WT @ gm.make((0.079, 0.06, 0.02))]))
-    samples[str(reg.action)][:] = gm.pose_to_vec9(HAMMER_TAIL)
+    samples[place.nodes["effect_obj"]][:] = gm.pose_to_vec9(X_WT @ gm.make((0.079, 0.0, 0.02)))
+    samples[str(reg.action)] = gm.pose_to_vec9(np.stack([HAMMER_TAIL, low]))
     e = _spatial_energies(ct, samples)
     walls = e[next(k for k in e if k.startswith("hand between the walls of box"))]
     assert walls[0] == 0.0 < 1e-4 < walls[1]          # over 1 cm deep in the wall

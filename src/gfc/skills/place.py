@@ -52,18 +52,26 @@ def gripper_clears_table(X_WE: Array, margin: float = 0.0) -> bool:
                    for c, h in GRIPPER_BOXES_E)
 
 
+def hand_boxes_E() -> tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...]:
+    """The hand and the wrist of GRIPPER_BOXES_E (gfc.skills.regrasp), without the open
+    fingers: a Place lowers its fingers closed on what it holds, which the placement's region
+    keeps off the box's walls; they open only at the release."""
+    from gfc.skills.regrasp import GRIPPER_BOXES_E
+
+    return (GRIPPER_BOXES_E[0], GRIPPER_BOXES_E[3])
+
+
 def gripper_clears_walls(X_WE: Array, box_kind: str, X_W_box: Array,
                          margin: float = 0.0) -> bool:
-    """Whether the open gripper at the release pose ``X_WE`` of a Place into a box keeps
-    clear of the box's walls: no gripper box (gfc.skills.regrasp.GRIPPER_BOXES_E) meets a
-    wall. The walls stand on the box's floor, so a gripper clear of them at the release pose
-    is clear on the straight descent above it too. The Panda's hand is 21 cm wide across its
-    fingers and the hammer's box 20 cm inside: held across the handle, low in the box, the
-    hand meets the walls on the way down (Hammer Place, 20 trials: 11 of the 35 failed
-    places). Geometry only, no simulator."""
+    """Whether the hand at the release pose ``X_WE`` of a Place into a box keeps clear of the
+    box's walls: neither the hand nor the wrist (:func:`hand_boxes_E`) meets a wall. The
+    walls stand on the box's floor, so a hand clear of them at the release pose is clear on
+    the straight descent above it too. The Panda's hand is 21 cm wide across its fingers and
+    the hammer's box 20 cm inside: held across the handle and lowered below the rim, the hand
+    meets the walls on the way down (Hammer Place, 20 trials: 11 of the 35 failed places).
+    Geometry only, no simulator."""
     from gfc.compose.spatial import part_boxes_O
     from gfc.sim.objects import KINDS
-    from gfc.skills.regrasp import GRIPPER_BOXES_E
 
     kind = KINDS[box_kind]
     X_W_box = np.asarray(X_W_box, dtype=float)
@@ -72,7 +80,7 @@ def gripper_clears_walls(X_WE: Array, box_kind: str, X_W_box: Array,
              if part.name.startswith("wall")]
     X_WE = np.asarray(X_WE, dtype=float)
     return not any(gm.boxes_overlap(X_WE @ gm.make(c), h, Xw, hw, margin)
-                   for c, h in GRIPPER_BOXES_E for Xw, hw in walls)
+                   for c, h in hand_boxes_E() for Xw, hw in walls)
 
 
 class Place(Skill):

@@ -588,16 +588,20 @@ class _Builder:
                 (b.nodes["effect_obj"], str(self.grasp[c.arm])),
                 GripperAbove(GRIPPER_BOXES_E, float(X_WT[2, 3]), HAND_ABOVE_MARGIN), CW))
             if kind_t in BOX_WALLED:
-                # and, lowered into a box, between its walls: the hand is 21 cm wide across
-                # the fingers, the hammer's box 20 cm inside (Hammer Place, 20 trials: the
-                # descent met a wall in 11 of the 35 failed places)
+                # and, lowered into a box, the hand and wrist clear of its walls: the hand is
+                # 21 cm wide across the fingers, the hammer's box 20 cm inside (Hammer Place,
+                # 20 trials: the descent met a wall in 11 of the 35 failed places). Not the
+                # open fingers: on the small boxes that moved the cube's grasp until it no
+                # longer fit box2 at the pick (18 of 40 picks in collision, none before)
+                from gfc.skills.place import hand_boxes_E
+
                 walls = [bx for bx, part in zip(part_boxes_O(KINDS[kind_t]),
                                                 KINDS[kind_t].parts, strict=True)
                          if part.name.startswith("wall")]
                 self.graph.spatial.append(SpatialFactor(
                     f"hand between the walls of {target} ({c.arm}) @{c.step}",
                     (b.nodes["pre_target"], b.nodes["effect_obj"], str(self.grasp[c.arm])),
-                    GripperClearOfWalls(GRIPPER_BOXES_E, walls), CW))
+                    GripperClearOfWalls(hand_boxes_E(), walls), CW))
         if c.skill == "place" and "effect_obj" in b.nodes and not covering(
                 self.kinds[c.args["obj"]], self.kinds[c.args["target"]]):
             # the placed object rests flat (a cube on any face, the others as designed): a
