@@ -391,30 +391,6 @@ def test_grasp_hold_keeps_the_finger_pads_on_the_hammer_handle() -> None:
     assert _e(holding, gm.make((end, y, 0.0), down)) == pytest.approx(hold, rel=1e-6)
 
 
-def test_grasp_hold_closes_on_the_hammer_handle_across_its_faces() -> None:
-    """A top grasp on the handle closing along a face normal costs nothing, turned 0.2 rad
-    about the handle (within FACE_COS_KIND's 14 degrees) nothing either; turned 0.6 rad, as
-    the hand-over grasps that pinched the handle's edge were, it violates the constraint; the
-    term is the squared shortfall of |cos| over SQUEEZE_LEVER."""
-    from gfc.compose.spatial import SQUEEZE_LEVER
-    from gfc.eval.planner import CONSTRAINT_TOL
-    from gfc.geometry import POS_SCALE
-    from gfc.tasks.compile import FACE_COS_KIND, grasp_clear
-
-    holding = grasp_clear("hammer")
-    assert holding.face_cos == FACE_COS_KIND["hammer"] == 0.97
-    for tilt in (0.0, 0.2):
-        assert _e(holding, gm.make((-0.1, 0.0, 0.0), gm.rot_x(tilt) @ gm.rot_x(np.pi))) == 0.0
-    tilted = gm.make((-0.1, 0.0, 0.0), gm.rot_x(0.6) @ gm.rot_x(np.pi))
-    holding.pad_cover, holding.centre_tol = 0.0, None      # the face term alone
-    base = _e(holding, tilted)
-    holding.face_cos = 0.0
-    rest = _e(holding, tilted)
-    expected = ((0.97 - np.cos(0.6)) * SQUEEZE_LEVER / POS_SCALE) ** 2
-    assert base - rest == pytest.approx(expected, rel=1e-6)
-    assert expected > CONSTRAINT_TOL
-
-
 def test_grasp_on_a_ring_wall_closes_across_it() -> None:
     """A top grasp on a mug's rim closing across the wall (radially) costs nothing, at a
     segment's middle and between two segments. A grasp of a Pour Cup plan that slipped — from

@@ -485,8 +485,7 @@ class GraspClear(_PoseEnergy):
                  hold_E: tuple[Sequence[float], Sequence[float]] | None = None,
                  hold_depth: float = 0.0, centre_tol: float | None = None,
                  rings_O: Sequence[Sequence[float] | None] | None = None,
-                 squeeze_cos: float = 0.85, pad_cover: float = 0.0,
-                 face_cos: float = 0.0) -> None:
+                 squeeze_cos: float = 0.85, pad_cover: float = 0.0) -> None:
         """``boxes_E``: (centre, half extents) axis-aligned in E; ``boxes_O``: (pose 4x4 in
         O, half extents). ``hold_E``: a box in E (the space between the fingers) that some
         part must reach into by at least ``hold_depth`` — the squared shortfall is added — so
@@ -501,13 +500,9 @@ class GraspClear(_PoseEnergy):
         not the segment's own axis, so the term does not jump between segments.
         ``pad_cover`` (with ``hold_E``): along E's x, the width of the finger pads, the part it
         closes on covers at least this much of ``hold_E`` — the squared shortfall is added — so
-        that a grasp at a part's free end does not hold it on a corner. ``face_cos`` (with
-        ``hold_E``): a grasp on a part that is no ring segment closes along one of the part's
-        axes, the faces' normals, to this |cos| — the shortfall over SQUEEZE_LEVER, squared,
-        is added — so that the fingers press on two faces, not on an edge."""
+        that a grasp at a part's free end does not hold it on a corner."""
         super().__init__()
         self.pad_cover = float(pad_cover)
-        self.face_cos = float(face_cos)
         self.centre_tol = None if centre_tol is None else float(centre_tol)
         f64 = torch.float64
         boxes = list(boxes_E) + ([hold_E] if hold_E is not None else [])
@@ -584,23 +579,7 @@ class GraspClear(_PoseEnergy):
             e = e + self._off_radius(p, R, which)
             if self.pad_cover > 0.0:
                 e = e + self._uncovered(p, R, cb, Rb, hb, which)
-            if self.face_cos > 0.0:
-                e = e + self._off_face(R, Rb, which)
         return e
-
-    def _off_face(self, R: torch.Tensor, Rb: torch.Tensor, which: torch.Tensor) -> torch.Tensor:
-        """The squared shortfall, over SQUEEZE_LEVER, of the largest |cos| between the closing
-        axis (E's y) and the axes of the part ``which`` of each row, from ``face_cos`` (nothing
-        for ring segments, which close along their ring's radius instead)."""
-        N = R.shape[0]
-        rows = torch.arange(N)
-        sq = self.sq.to(R.dtype)
-        sq = sq[None] if sq.ndim == 2 else sq                          # (1 or N, B, 4)
-        Rp = Rb[(rows, which) if Rb.shape[0] == N else (torch.zeros_like(which), which)]
-        ring = sq[(rows, which) if sq.shape[0] == N else (torch.zeros_like(which), which)][:, 3]
-        cos = (Rp * R[:, :, 1:2]).sum(1).abs().max(dim=-1).values     # (N,)
-        short = (self.face_cos - cos).clamp_min(0.0) * (1.0 - ring)
-        return (short * SQUEEZE_LEVER / POS_SCALE) ** 2
 
     def _uncovered(self, p: torch.Tensor, R: torch.Tensor, cb: torch.Tensor, Rb: torch.Tensor,
                    hb: torch.Tensor, which: torch.Tensor) -> torch.Tensor:

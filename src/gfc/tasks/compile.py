@@ -821,11 +821,6 @@ GRASP_HOLD_DEPTH_KIND = {"mug_pink": 0.010, "mug_green": 0.010}
 #: pads half off it: the fingers closed on its corner (to 1.4 cm on the 2.4 cm handle) and the
 #: hammer slid out when the giver let go
 PAD_COVER_KIND = {"hammer": 0.025}
-#: |cos| between a grasp's closing axis and the nearest axis of the (box) part it closes on,
-#: per kind: 0.97, within 14 degrees. Hammer Place's hand-over grasps approached the handle
-#: tilted 30-40 degrees about it; the fingers pinched its top edge (to 7 mm on the 24 mm
-#: handle) and the hammer turned out of them
-FACE_COS_KIND = {"hammer": 0.97}
 #: m off the middle between the fingers (along the closing axis) that a grasp may hold the
 #: centre line of the part it closes on. Hand-over grasps of Hammer Place were planned a median
 #: 2.8 cm across the handle: one finger touched first and the hand closed to 0-1.8 cm on an
@@ -855,8 +850,7 @@ def grasp_clear(kind: str) -> GraspClear:
     return GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS[kind]), 0.0, hold_E=FINGER_GAP_E,
                       hold_depth=GRASP_HOLD_DEPTH_KIND.get(kind, GRASP_HOLD_DEPTH),
                       centre_tol=GRASP_CENTRE_TOL, rings_O=part_rings_O(KINDS[kind]),
-                      pad_cover=PAD_COVER_KIND.get(kind, 0.0),
-                      face_cos=FACE_COS_KIND.get(kind, 0.0))
+                      pad_cover=PAD_COVER_KIND.get(kind, 0.0))
 
 
 def footprint(kind: str) -> tuple[np.ndarray, np.ndarray]:
