@@ -366,31 +366,6 @@ def test_grasp_hold_keeps_the_part_centred_between_the_fingers() -> None:
     assert _e(holding, gm.make((-0.1, handle_y + 0.015, 0.0), down)) == 0.0
 
 
-def test_grasp_hold_keeps_the_finger_pads_on_the_hammer_handle() -> None:
-    """Along the finger pads' width (E's x), the handle covers PAD_COVER_KIND of the gap: a
-    top grasp 3 cm in from the handle's free end costs nothing, one centred on the end (the
-    pads half off it, 14.5 mm covered) costs the squared shortfall, and without the
-    requirement only the hold depth's own shortfall remains there."""
-    from gfc.geometry import POS_SCALE
-    from gfc.sim.objects import KINDS
-    from gfc.tasks.compile import FINGER_GAP_E, PAD_COVER_KIND, grasp_clear
-
-    holding = grasp_clear("hammer")
-    assert holding.pad_cover == PAD_COVER_KIND["hammer"] == 0.025
-    down = gm.rot_x(np.pi)               # top-down: E's x along O's x, the handle's length
-    handle = KINDS["hammer"].parts[0]
-    end = float(KINDS["hammer"].part_pose_O(handle)[0, 3]) - handle.size[0] / 2
-    y = float(KINDS["hammer"].part_pose_O(handle)[1, 3])
-    assert _e(holding, gm.make((end + 0.03, y, 0.0), down)) == 0.0
-    half_pad = FINGER_GAP_E[1][0]
-    at_end = _e(holding, gm.make((end, y, 0.0), down))
-    # plus the hold's own shortfall: 14.5 mm is the least overlap, 0.5 mm short of 15 mm
-    hold = ((holding.hold_depth - half_pad) / POS_SCALE) ** 2
-    assert at_end == pytest.approx(((0.025 - half_pad) / POS_SCALE) ** 2 + hold, rel=1e-6)
-    holding.pad_cover = 0.0
-    assert _e(holding, gm.make((end, y, 0.0), down)) == pytest.approx(hold, rel=1e-6)
-
-
 def test_grasp_on_a_ring_wall_closes_across_it() -> None:
     """A top grasp on a mug's rim closing across the wall (radially) costs nothing, at a
     segment's middle and between two segments. A grasp of a Pour Cup plan that slipped — from

@@ -485,7 +485,7 @@ class GraspClear(_PoseEnergy):
                  hold_E: tuple[Sequence[float], Sequence[float]] | None = None,
                  hold_depth: float = 0.0, centre_tol: float | None = None,
                  rings_O: Sequence[Sequence[float] | None] | None = None,
-                 squeeze_cos: float = 0.85, pad_cover: float = 0.0) -> None:
+                 squeeze_cos: float = 0.85) -> None:
         """``boxes_E``: (centre, half extents) axis-aligned in E; ``boxes_O``: (pose 4x4 in
         O, half extents). ``hold_E``: a box in E (the space between the fingers) that some
         part must reach into by at least ``hold_depth`` — the squared shortfall is added — so
@@ -497,12 +497,8 @@ class GraspClear(_PoseEnergy):
         segment of (the ring's axis along O's z), or None: a grasp on such a part closes along
         the ring's radius through E's origin, to ``squeeze_cos`` (|cos|) — the shortfall over
         a finger's length (SQUEEZE_LEVER), squared, is added. The radius through the grasp,
-        not the segment's own axis, so the term does not jump between segments.
-        ``pad_cover`` (with ``hold_E``): along E's x, the width of the finger pads, the part it
-        closes on covers at least this much of ``hold_E`` — the squared shortfall is added — so
-        that a grasp at a part's free end does not hold it on a corner."""
+        not the segment's own axis, so the term does not jump between segments."""
         super().__init__()
-        self.pad_cover = float(pad_cover)
         self.centre_tol = None if centre_tol is None else float(centre_tol)
         f64 = torch.float64
         boxes = list(boxes_E) + ([hold_E] if hold_E is not None else [])
@@ -577,27 +573,7 @@ class GraspClear(_PoseEnergy):
             if self.centre_tol is not None:
                 e = e + self._off_centre(p, R, cb, Rb, hb, which)
             e = e + self._off_radius(p, R, which)
-            if self.pad_cover > 0.0:
-                e = e + self._uncovered(p, R, cb, Rb, hb, which)
         return e
-
-    def _uncovered(self, p: torch.Tensor, R: torch.Tensor, cb: torch.Tensor, Rb: torch.Tensor,
-                   hb: torch.Tensor, which: torch.Tensor) -> torch.Tensor:
-        """The squared shortfall from ``pad_cover`` of how much of the finger gap's extent
-        along E's x the held part (``which`` of each row) covers."""
-        N = p.shape[0]
-        rows = torch.arange(N)
-        pick = (rows, which) if cb.shape[0] == N else (torch.zeros_like(which), which)
-        c, Rp, h = cb[pick], Rb[pick], hb[pick]                 # (N, 3), (N, 3, 3), (N, 3)
-        e_x = R[:, :, 0]                                        # E's x in O (N, 3)
-        reach = ((Rp * e_x[:, :, None]).sum(1).abs() * h).sum(-1)   # the part's half extent
-        d = ((c - p) * e_x).sum(-1)                             # its centre along e_x from E
-        ca = self.ca[self.n_clear].to(p.dtype)                  # the gap box, in E
-        half = self.ha[self.n_clear, 0].to(p.dtype)
-        lo = torch.maximum(d - reach, ca[0] - half)
-        hi = torch.minimum(d + reach, ca[0] + half)
-        covered = (hi - lo).clamp_min(0.0)
-        return ((self.pad_cover - covered).clamp_min(0.0) / POS_SCALE) ** 2
 
     def _off_radius(self, p: torch.Tensor, R: torch.Tensor, which: torch.Tensor
                     ) -> torch.Tensor:

@@ -816,11 +816,6 @@ def pour_aligned(kind_dst: str, kind_src: str) -> PointOffset:
 FINGER_GAP_E = ((0.0, 0.0, -0.0195), (0.0145, 0.036, 0.0305))
 GRASP_HOLD_DEPTH = 0.015
 GRASP_HOLD_DEPTH_KIND = {"mug_pink": 0.010, "mug_green": 0.010}
-#: m of the finger pads' 29 mm width (along E's x) that the part a grasp closes on must cover,
-#: per kind. Hammer Place's planned grasps sat up to 0.6 mm from the handle's free end, the
-#: pads half off it: the fingers closed on its corner (to 1.4 cm on the 2.4 cm handle) and the
-#: hammer slid out when the giver let go
-PAD_COVER_KIND = {"hammer": 0.025}
 #: m off the middle between the fingers (along the closing axis) that a grasp may hold the
 #: centre line of the part it closes on. Hand-over grasps of Hammer Place were planned a median
 #: 2.8 cm across the handle: one finger touched first and the hand closed to 0-1.8 cm on an
@@ -849,8 +844,7 @@ def grasp_clear(kind: str) -> GraspClear:
 
     return GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS[kind]), 0.0, hold_E=FINGER_GAP_E,
                       hold_depth=GRASP_HOLD_DEPTH_KIND.get(kind, GRASP_HOLD_DEPTH),
-                      centre_tol=GRASP_CENTRE_TOL, rings_O=part_rings_O(KINDS[kind]),
-                      pad_cover=PAD_COVER_KIND.get(kind, 0.0))
+                      centre_tol=GRASP_CENTRE_TOL, rings_O=part_rings_O(KINDS[kind]))
 
 
 def footprint(kind: str) -> tuple[np.ndarray, np.ndarray]:
