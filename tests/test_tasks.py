@@ -425,8 +425,7 @@ def test_placing_gripper_must_clear_the_table() -> None:
 def test_placing_gripper_must_clear_the_box_walls_on_its_way_down() -> None:
     """The scripted placement into the hammer's box keeps the hand over the rim; the same
     placement held 1 cm lower on the handle brings the 21 cm hand below the rim, between walls
-    20 cm apart: the planner's check flags that candidate, and the sampler's factor on the
-    grasp and placement costs it."""
+    20 cm apart: the planner's check flags that candidate."""
     from gfc.eval.planner import placements_clear
     from gfc.sim.world import World
     from gfc.skills.place import gripper_clears_walls, target_frame
@@ -448,18 +447,10 @@ def test_placing_gripper_must_clear_the_box_walls_on_its_way_down() -> None:
     assert gripper_clears_walls(turned, "hammer_box", X_box)
     task = load_task(task_path("hammer_place"))
     ct = compile_task(task, scene, StubLibrary())
-    acts = {b.call.skill: b for bs in ct.bindings for b in bs}
-    place, reg = acts["place"], acts["regrasp"]
+    place = next(b for bs in ct.bindings for b in bs if b.call.skill == "place")
     samples = {n: np.zeros((2, ct.graph.nodes[n].dim)) for n in ct.graph.free_nodes()}
     samples[place.nodes["effect_ee"]] = gm.pose_to_vec9(np.stack([good, near_wall]))
     assert placements_clear(ct, samples).tolist() == [True, False]
-    # the sampler's factor on the placed object and the grasp it is released from: zero
-    # between the walls, positive against one
-    samples[place.nodes["effect_obj"]][:] = gm.pose_to_vec9(X_WT @ gm.make((0.079, 0.0, 0.02)))
-    samples[str(reg.action)] = gm.pose_to_vec9(np.stack([HAMMER_TAIL, low]))
-    e = _spatial_energies(ct, samples)
-    walls = e[next(k for k in e if k.startswith("hand between the walls of box"))]
-    assert walls[0] == 0.0 < 1e-4 < walls[1]          # over 1 cm deep in the wall
 
 
 def test_ranking_counts_unmet_constraints() -> None:

@@ -608,22 +608,6 @@ class GraspClear(_PoseEnergy):
         return ((off - self.centre_tol).clamp_min(0.0) / POS_SCALE) ** 2
 
 
-class GripperClearOfWalls(GraspClear):
-    """The open gripper of a grasp kept clear of a fixed object's parts (a box's walls, as
-    boxes in that object's frame F): nodes (the fixed object X_WF, the held object X_WO, the
-    grasp X_OG), the gripper at X_FE = X_WF⁻¹ X_WO X_OG; the energy is GraspClear's without a
-    part to hold. A Place's pre-condition on the grasp it releases: the hand lowered into a
-    box must fit between its walls."""
-
-    n_nodes = 3
-
-    def energy_poses(self, poses: Poses) -> torch.Tensor:
-        (pf, Rf), (po, Ro), (pg, Rg) = poses
-        p_WE, R_WE = po + _rotate(Ro, pg), Ro @ Rg
-        Rf_T = Rf.transpose(-1, -2)
-        return super().energy_poses([(_rotate(Rf_T, p_WE - pf), Rf_T @ R_WE)])
-
-
 #: m: the lever that turns a grasp's angular shortfall from a ring's radius into a distance
 #: (about a finger's length)
 SQUEEZE_LEVER = 0.05

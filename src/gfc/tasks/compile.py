@@ -31,7 +31,6 @@ from gfc.compose.spatial import (
     GraspClearOfColumn,
     GripperAbove,
     GripperClear,
-    GripperClearOfWalls,
     InRegion,
     MinDistance,
     PointOffset,
@@ -99,8 +98,6 @@ GRIPPER_MARGIN = 0.01     # m between a gripper and an object the other arm hold
 #: m from a placing hand's lowest point down to the surface: in the collected hammer places
 #: (table and box) that point was 0.6 mm under to 6.5 mm (median) over it
 HAND_ABOVE_MARGIN = 0.0
-#: the kinds a Place lowers its hand into between walls
-BOX_WALLED = ("box", "hammer_box")
 #: m a picking hand's lowest point keeps above the table top (z = 0), as a placing hand does
 #: (and a little more: at 0, 4 of 10 nail picks reached in Hammer Nail put a finger on it)
 PICK_ABOVE_MARGIN = 0.005
@@ -587,21 +584,6 @@ class _Builder:
                 f"hand above {target} ({c.arm}) @{c.step}",
                 (b.nodes["effect_obj"], str(self.grasp[c.arm])),
                 GripperAbove(GRIPPER_BOXES_E, float(X_WT[2, 3]), HAND_ABOVE_MARGIN), CW))
-            if kind_t in BOX_WALLED:
-                # and, lowered into a box, the hand and wrist clear of its walls: the hand is
-                # 21 cm wide across the fingers, the hammer's box 20 cm inside (Hammer Place,
-                # 20 trials: the descent met a wall in 11 of the 35 failed places). Not the
-                # open fingers: on the small boxes that moved the cube's grasp until it no
-                # longer fit box2 at the pick (18 of 40 picks in collision, none before)
-                from gfc.skills.place import hand_boxes_E
-
-                walls = [bx for bx, part in zip(part_boxes_O(KINDS[kind_t]),
-                                                KINDS[kind_t].parts, strict=True)
-                         if part.name.startswith("wall")]
-                self.graph.spatial.append(SpatialFactor(
-                    f"hand between the walls of {target} ({c.arm}) @{c.step}",
-                    (b.nodes["pre_target"], b.nodes["effect_obj"], str(self.grasp[c.arm])),
-                    GripperClearOfWalls(hand_boxes_E(), walls), CW))
         if c.skill == "place" and "effect_obj" in b.nodes and not covering(
                 self.kinds[c.args["obj"]], self.kinds[c.args["target"]]):
             # the placed object rests flat (a cube on any face, the others as designed): a
