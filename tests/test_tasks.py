@@ -437,9 +437,9 @@ def test_placing_gripper_must_clear_the_box_walls_on_its_way_down() -> None:
     X_box = scene.object("box").X_WO
     low = gm.make((0.0, 0.0, -0.01)) @ HAMMER_TAIL          # 1 cm lower on the handle
     good = X_WT @ gm.make((0.079, 0.0, 0.02)) @ HAMMER_TAIL
-    near_wall = X_WT @ gm.make((0.079, 0.0, 0.02)) @ low
+    low_hand = X_WT @ gm.make((0.079, 0.0, 0.02)) @ low
     assert gripper_clears_walls(good, "hammer_box", X_box)
-    assert not gripper_clears_walls(near_wall, "hammer_box", X_box)
+    assert not gripper_clears_walls(low_hand, "hammer_box", X_box)
     # the same low grasp at the box's centre, turned a quarter turn: the hand's 21 cm then
     # lie along the box's 36 cm and fit between the walls (the check is the hand's only)
     turned = X_WT @ gm.make((0.0, 0.17, 0.02), gm.rot_z(np.pi / 2)) @ low
@@ -449,7 +449,7 @@ def test_placing_gripper_must_clear_the_box_walls_on_its_way_down() -> None:
     ct = compile_task(task, scene, StubLibrary())
     place = next(b for bs in ct.bindings for b in bs if b.call.skill == "place")
     samples = {n: np.zeros((2, ct.graph.nodes[n].dim)) for n in ct.graph.free_nodes()}
-    samples[place.nodes["effect_ee"]] = gm.pose_to_vec9(np.stack([good, near_wall]))
+    samples[place.nodes["effect_ee"]] = gm.pose_to_vec9(np.stack([good, low_hand]))
     assert placements_clear(ct, samples).tolist() == [True, False]
 
 

@@ -175,15 +175,12 @@ def handovers_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> n
     return ok
 
 
-#: the object kinds a Place can put something into
-BOX_KINDS = ("box", "hammer_box")
-
-
 def placements_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> np.ndarray:
     """(N,) bool: at every Place, the releasing gripper keeps clear of the table
-    (:func:`gfc.skills.place.gripper_clears_table`) and, into a box, of the box's walls on its
-    way down (:func:`gfc.skills.place.gripper_clears_walls`); geometry of the sampled nodes
-    only, no simulator."""
+    (:func:`gfc.skills.place.gripper_clears_table`) and, into a box, keeps its hand and wrist
+    clear of the box's walls (:func:`gfc.skills.place.gripper_clears_walls`); geometry of the
+    sampled nodes only, no simulator."""
+    from gfc.sim.predicates import BOX_INNER
     from gfc.skills.place import covering, gripper_clears_table, gripper_clears_walls
 
     n = next(iter(samples.values())).shape[0]
@@ -197,7 +194,7 @@ def placements_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> 
                 target = b.call.args["target"]
                 kind_t = compiled.scene.object(target).kind if target != "table" else "table"
                 kind_o = compiled.scene.object(b.call.args["obj"]).kind
-                if kind_t in BOX_KINDS and not covering(kind_o, kind_t):
+                if kind_t in BOX_INNER and not covering(kind_o, kind_t):
                     X_W_box = compiled.scene.object(target).X_WO
                     ok &= [gripper_clears_walls(X_WE[i], kind_t, X_W_box) for i in range(n)]
     return ok
