@@ -191,12 +191,12 @@ def placements_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> 
                 X_WE = np.broadcast_to(compiled.node_pose(b.nodes["effect_ee"], samples),
                                        (n, 4, 4))
                 ok &= [gripper_clears_table(X_WE[i]) for i in range(n)]
-                target = b.call.args["target"]
-                kind_t = compiled.scene.object(target).kind if target != "table" else "table"
-                kind_o = compiled.scene.object(b.call.args["obj"]).kind
-                if kind_t in BOX_INNER and not covering(kind_o, kind_t):
-                    X_W_box = compiled.scene.object(target).X_WO
-                    ok &= [gripper_clears_walls(X_WE[i], kind_t, X_W_box) for i in range(n)]
+                if b.call.args["target"] == "table":
+                    continue
+                box = compiled.scene.object(b.call.args["target"])
+                if box.kind in BOX_INNER and not covering(
+                        compiled.scene.object(b.call.args["obj"]).kind, box.kind):
+                    ok &= [gripper_clears_walls(X_WE[i], box.kind, box.X_WO) for i in range(n)]
     return ok
 
 

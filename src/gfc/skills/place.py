@@ -8,6 +8,9 @@ if the object then rests on the table / inside the box and is no longer held.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Sequence
+
 import numpy as np
 
 from gfc import geometry as gm
@@ -38,18 +41,25 @@ def target_frame(world: World, target: str) -> Array:
 TABLE_SLAB_W = ((0.0, 0.0, -0.05), (2.0, 2.0, 0.05))
 
 
+def _gripper_meets(X_WE: Array, boxes_E: Sequence[tuple[Sequence[float], Sequence[float]]],
+                   obstacles_W: Sequence[tuple[Array, Sequence[float]]], margin: float) -> bool:
+    """Whether any gripper box (centre, half extents axis-aligned in E) at ``X_WE`` overlaps
+    any obstacle box (pose in W, half extents)."""
+    X_WE = np.asarray(X_WE, dtype=float)
+    return any(gm.boxes_overlap(X_WE @ gm.make(c), h, X_WO, h_o, margin)
+               for c, h in boxes_E for X_WO, h_o in obstacles_W)
+
+
 def gripper_clears_table(X_WE: Array, margin: float = 0.0) -> bool:
     """Whether the open gripper at the release pose ``X_WE`` keeps clear of the table (gripper
     boxes: gfc.skills.regrasp.GRIPPER_BOXES_E). A side grasp that puts a finger under a lying
     object fails this: Place's IK at the release pose then finds the finger in the table, a
-    type-1 failure. (The executor lets the gripper touch the place target itself, a box's
-    walls and floor, so those are not checked.) Geometry only, no simulator."""
+    type-1 failure. (A box's walls: :func:`gripper_clears_walls`.) Geometry only, no
+    simulator."""
     from gfc.skills.regrasp import GRIPPER_BOXES_E
 
-    X_WE = np.asarray(X_WE, dtype=float)
-    X_WS = gm.make(TABLE_SLAB_W[0])
-    return not any(gm.boxes_overlap(X_WE @ gm.make(c), h, X_WS, TABLE_SLAB_W[1], margin)
-                   for c, h in GRIPPER_BOXES_E)
+    return not _gripper_meets(X_WE, GRIPPER_BOXES_E,
+                              [(gm.make(TABLE_SLAB_W[0]), TABLE_SLAB_W[1])], margin)
 
 
 def hand_boxes_E() -> tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...]:
@@ -61,6 +71,18 @@ def hand_boxes_E() -> tuple[tuple[tuple[float, float, float], tuple[float, float
     return (GRIPPER_BOXES_E[0], GRIPPER_BOXES_E[3])
 
 
+@functools.cache
+def box_walls_O(box_kind: str) -> tuple[tuple[Array, tuple[float, float, float]], ...]:
+    """A box kind's walls as oriented boxes in its frame (pose, half extents), its floor left
+    out."""
+    from gfc.compose.spatial import part_boxes_O
+    from gfc.sim.objects import KINDS
+
+    kind = KINDS[box_kind]
+    return tuple((np.asarray(X, dtype=float), h) for (X, h), part in
+                 zip(part_boxes_O(kind), kind.parts, strict=True) if part.name.startswith("wall"))
+
+
 def gripper_clears_walls(X_WE: Array, box_kind: str, X_W_box: Array,
                          margin: float = 0.0) -> bool:
     """Whether the hand at the release pose ``X_WE`` of a Place into a box keeps clear of the
@@ -70,17 +92,9 @@ def gripper_clears_walls(X_WE: Array, box_kind: str, X_W_box: Array,
     the hammer's box 20 cm inside: held across the handle and lowered below the rim, the hand
     meets the walls on the way down (Hammer Place, 20 trials: 11 of the 35 failed places).
     Geometry only, no simulator."""
-    from gfc.compose.spatial import part_boxes_O
-    from gfc.sim.objects import KINDS
-
-    kind = KINDS[box_kind]
     X_W_box = np.asarray(X_W_box, dtype=float)
-    walls = [(X_W_box @ np.asarray(X), h) for (X, h), part in zip(part_boxes_O(kind), kind.parts,
-                                                                  strict=True)
-             if part.name.startswith("wall")]
-    X_WE = np.asarray(X_WE, dtype=float)
-    return not any(gm.boxes_overlap(X_WE @ gm.make(c), h, Xw, hw, margin)
-                   for c, h in hand_boxes_E() for Xw, hw in walls)
+    walls_W = [(X_W_box @ X, h) for X, h in box_walls_O(box_kind)]
+    return not _gripper_meets(X_WE, hand_boxes_E(), walls_W, margin)
 
 
 class Place(Skill):
