@@ -485,3 +485,31 @@ def test_footprint_inside_keeps_the_object_in_from_the_walls() -> None:
     np.testing.assert_allclose(e(0.04, 0.0, 0.0), ((0.04 + 0.0225 + 0.02 - 0.07) / 0.5) ** 2,
                                rtol=1e-5)
     assert e(0.025, 0.0, np.pi / 4) > e(0.025, 0.0, 0.0) == 0.0  # turned, it reaches further
+
+
+def test_footprint_inside_agrees_with_the_simulators_in_box_test() -> None:
+    """The hammer's footprint kept inside the hammer box's walls (no slack) costs nothing
+    exactly when the simulator's in-box test (without its tolerance) holds, over poses turned
+    and shifted at random in a turned box."""
+    import torch
+
+    from gfc.compose.spatial import FootprintInside
+    from gfc.sim.scene import in_box_pose
+    from gfc.tasks.compile import BOX_PLACE_SLACK, footprint
+
+    assert BOX_PLACE_SLACK["hammer"] == 0.0
+    X_Wbox = gm.make((0.6, -0.3, 0.0), gm.rot_z(0.3))
+    X_WT = pr.support_frame("hammer_box", X_Wbox)
+    f = FootprintInside(*footprint("hammer"), X_WT[:2, 3], X_WT[:2, 0],
+                        np.asarray(pr.BOX_INNER["hammer_box"]) / 2, 0.0)
+    rng = np.random.default_rng(0)
+    agree, inside = 0, 0
+    for _ in range(300):
+        X_WO = in_box_pose("hammer", X_Wbox, rng.uniform(-0.04, 0.04), rng.uniform(-0.05, 0.05),
+                           rng.uniform(-0.4, 0.4), box_kind="hammer_box")
+        ok = pr.in_box("hammer", X_WO, "hammer_box", X_Wbox, tol=1e-9)
+        cost = float(f.energy(torch.as_tensor(gm.pose_to_vec9(X_WO))[None])[0])
+        agree += (cost == 0.0) == ok
+        inside += ok
+    assert agree == 300
+    assert 30 < inside < 270

@@ -59,6 +59,15 @@ FACING_HANDOVER_KINDS = ("cube",)
 HANDOVER_FACING_YAW = 0.5
 HANDOVER_FACING_TILT = 0.6
 OPPOSING_SHARE = 0.85
+#: kinds whose receiving grasps are mostly drawn from the part's top (TOP_SHARE), and for
+#: which a grasp approaching downwards (the approach axis's z below -REGRASP_DOWN) passes
+#: whatever its bearing: the hammer goes on into a box or onto a nail from the hand that
+#: receives it, held from above. Drawn from either side, most receiving grasps came from the
+#: receiver's side and closed vertically across the handle, with a finger under the handle
+#: where the box's floor is.
+TOP_HANDOVER_KINDS = ("hammer",)
+TOP_SHARE = 0.7
+REGRASP_DOWN = 0.7
 BOX_KINDS = ("box", "hammer_box")
 
 
@@ -648,10 +657,12 @@ class _Chunk:
             if kind in FACING_HANDOVER_KINDS and self.rng.random() < OPPOSING_SHARE:
                 X_OG = propose_opposing_grasp(kind, gm.inverse(X_WO) @ X_WE_giver, self.rng)
             else:
-                X_OG = propose_grasp(kind, self.rng, sides=True)
+                top = kind in TOP_HANDOVER_KINDS and self.rng.random() < TOP_SHARE
+                X_OG = propose_grasp(kind, self.rng, sides=not top)
             if grippers_clear(X_WO @ X_OG, X_WE_giver):
                 a_W = X_WO[:3, :3] @ X_OG[:3, 2]          # the approach axis in W
-                if float(a_W @ u) > REGRASP_FACING and a_W[2] < REGRASP_MAX_UP:
+                down = kind in TOP_HANDOVER_KINDS and a_W[2] < -REGRASP_DOWN
+                if (down or float(a_W @ u) > REGRASP_FACING) and a_W[2] < REGRASP_MAX_UP:
                     return X_OG
                 clear = X_OG if clear is None else clear
         return clear if clear is not None else X_OG
