@@ -67,6 +67,39 @@ def test_placing_the_hammer_keeps_its_footprint_inside_the_box() -> None:
     assert f.nodes[0] in place[0].nodes
 
 
+def test_hand_over_grasps_keep_each_hand_on_its_own_arms_side() -> None:
+    """Hammer Place's hand-over ties the hammer as the giver holds it, the giver's (left) grasp
+    and the receiving (right) one: free when the left grasp is 6 cm or more left of the right
+    one (towards the left arm's base), costly when they cross; a constraint of the
+    projection, not a preference."""
+    import torch
+
+    from gfc.compose.spatial import Uncrossed
+    from gfc.tasks.compile import CONSTRAINT_WEIGHT, HANDOVER_UNCROSSED
+
+    task = load_task(task_path("hammer_place"))
+    scene = make_task_scene(task.scene, 0)
+    g = compile_task(task, scene, StubLibrary()).graph
+    (f,) = [f for f in g.spatial if isinstance(f.energy, Uncrossed)]
+    assert f.nodes == ("hammer^2", "a1.pick(left)", "a3.regrasp(right)")
+    assert f.weight == CONSTRAINT_WEIGHT and HANDOVER_UNCROSSED == 0.06
+    left_W = scene.arm_bases["left"][:3, 3] - scene.arm_bases["right"][:3, 3]
+    left_W /= np.linalg.norm(left_W)
+    yaw = 0.5                                   # the hammer turned; grasps along its handle
+    X_WO = gm.make((0.45, 0.0, 0.25), gm.rot_z(yaw))
+
+    def cost(lead: float) -> float:
+        """The left grasp ``lead`` m further left than the right one, both on the handle."""
+        along = lead / float(left_W @ (gm.rot_z(yaw)[:3, 0]))
+        X_OL, X_OR = gm.make((along / 2, 0.0, 0.02)), gm.make((-along / 2, 0.0, 0.02))
+        x = np.concatenate([gm.pose_to_vec9(X) for X in (X_WO, X_OL, X_OR)])
+        return float(f.energy.energy(torch.tensor(x[None]))[0])
+
+    assert cost(0.10) == 0.0 == cost(0.061)
+    assert 0.0 < cost(0.03) < cost(-0.10)
+    np.testing.assert_allclose(cost(-0.10), ((0.06 + 0.10) / 0.5) ** 2, rtol=1e-6)
+
+
 def test_hammer_nail_graph_matches_the_design_example() -> None:
     task = load_task(task_path("hammer_nail"))
     g = compile_task(task, make_task_scene("hammer_nail", 0), StubLibrary()).graph

@@ -78,6 +78,8 @@ CW = CONSTRAINT_WEIGHT
 ANY_FACE_KINDS = ("cube",)   # kinds that rest on any face (the others only as designed)
 #: m: a two-handed pick's left grasp at least this much further left than its right grasp
 UNCROSSED_MARGIN = 0.12
+#: m: at a hand-over, the left arm's grasp at least this much further left than the right's
+HANDOVER_UNCROSSED = 0.06
 #: the grippers-apart factors at a hand-over and a two-handed pick: preferences while sampling,
 #: not constraints of the projection (see skill_constraints)
 APART_WEIGHT = CONSTRAINT_WEIGHT / 2
@@ -561,6 +563,19 @@ class _Builder:
                 self.graph.spatial.append(SpatialFactor(
                     f"hand-over grasps clear @{c.step}", (str(giver_grasp), b.action),
                     GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), GRIPPER_MARGIN), CW))
+                # and each hand on its own arm's side, as at a two-handed pick: of 34 Hammer
+                # Place hand-overs executed (12 trials), the 17 where every receiver IK
+                # solution met the giver's arm had the left grasp 5 cm or less left of the
+                # right one (most 10-16 cm right of it); 11 of the 17 that passed had it 9 cm
+                # or more left
+                if "pre_obj" in b.nodes:
+                    arm_of = {c.arm: b.action, other: str(giver_grasp)}
+                    X_L, X_R = self.scene.arm_bases["left"], self.scene.arm_bases["right"]
+                    axis = X_L[:3, 3] - X_R[:3, 3]
+                    self.graph.spatial.append(SpatialFactor(
+                        f"hand-over grasps uncrossed @{c.step}",
+                        (b.nodes["pre_obj"], arm_of["left"], arm_of["right"]),
+                        Uncrossed(axis / np.linalg.norm(axis), HANDOVER_UNCROSSED), CW))
         if c.skill == "place" and b.action and self.grasp.get(c.arm) and "effect_ee" in b.nodes:
             # the gripper lets go where the held object is placed, still at its grasp:
             # T(object, gripper) = X_OG (grasp read only, as in the carry)
