@@ -495,9 +495,8 @@ def test_footprint_inside_agrees_with_the_simulators_in_box_test() -> None:
 
     from gfc.compose.spatial import FootprintInside
     from gfc.sim.scene import in_box_pose
-    from gfc.tasks.compile import BOX_PLACE_SLACK, footprint
+    from gfc.tasks.compile import footprint
 
-    assert BOX_PLACE_SLACK["hammer"] == 0.0
     X_Wbox = gm.make((0.6, -0.3, 0.0), gm.rot_z(0.3))
     X_WT = pr.support_frame("hammer_box", X_Wbox)
     f = FootprintInside(*footprint("hammer"), X_WT[:2, 3], X_WT[:2, 0],

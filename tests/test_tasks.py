@@ -56,14 +56,15 @@ def test_every_task_compiles_and_samples(name: str) -> None:
 
 
 def test_placing_the_hammer_keeps_its_footprint_inside_the_box() -> None:
-    """Hammer Place's place into the box carries the footprint term, on the placed hammer."""
+    """Hammer Place's place into the box carries the footprint term, 1 cm in from the walls,
+    on the placed hammer."""
     from gfc.compose.spatial import FootprintInside
 
     task = load_task(task_path("hammer_place"))
     g = compile_task(task, make_task_scene(task.scene, 0), StubLibrary()).graph
     (f,) = [f for f in g.spatial if isinstance(f.energy, FootprintInside)]
     place = [t for t in g.temporal if "place" in t.name]
-    assert f.name == "hammer clear of box's walls @4" and f.energy.margin == 0.0
+    assert f.name == "hammer clear of box's walls @4" and f.energy.margin == 0.01
     assert f.nodes[0] in place[0].nodes
 
 

@@ -887,13 +887,14 @@ def box_region(scene: SceneSpec, box: str, kind: str) -> tuple[np.ndarray, np.nd
 #: how far (m) a placed object's footprint keeps in from a box's inner walls, by kind: the
 #: fingers that hold it must pass between them. Every collected successful placement of the
 #: cube into the small box kept 2.0 cm or more (123; median 3.2 cm); the region box_region
-#: gives let its centre lie 5.9 cm off the box's, its side through the wall. The hammer has
-#: no slack to spare: its footprint (the bounds of its T, as the simulator's in-box test
-#: takes it) keeps just inside the walls; its collected placements pass them in a quarter of
-#: cases, by up to 1 cm. With box_region alone, Hammer Place's planned placements lay turned
-#: by up to 84 degrees, the 29 cm hammer across the 20 cm box: 10 of the 28 places executed
-#: left it on a wall.
-BOX_PLACE_SLACK = {"cube": 0.02, "hammer": 0.0}
+#: gives let its centre lie 5.9 cm off the box's, its side through the wall. The hammer's
+#: footprint (the bounds of its T, as the simulator's in-box test takes it) keeps 1 cm in: its
+#: collected placements pass the walls in a quarter of cases, by up to 1 cm. With box_region
+#: alone, Hammer Place's planned placements lay turned by up to 84 degrees, the 29 cm hammer
+#: across the 20 cm box: 10 of the 28 places executed left it on a wall. With no slack, the
+#: planned footprints touched the walls (turned by 20 degrees) and 8 of 40 places executed
+#: still left it tilted on one; with 1 cm, 5 of 40 (20 trials each)
+BOX_PLACE_SLACK = {"cube": 0.02, "hammer": 0.01}
 
 
 def footprint_inside(scene: SceneSpec, box: str, kind: str) -> FootprintInside:
