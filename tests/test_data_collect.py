@@ -133,12 +133,20 @@ def test_process_killed_resumes_without_loss_or_duplicates(tmp_path: Path,
     _same(_dataset(root), reference)
 
 
+#: a chunk whose two attempts record a transition (chunk 0 by default), so that the shapes
+#: of what is recorded are checked: the hammer's chunk 0 records none since its hand-over
+#: proposals come mostly from the handle's top
+RECORDING_CHUNK = {"regrasp_hammer": 2}
+
+
 @pytest.mark.parametrize("name", ["move_cube", "place_cube_box", "pull_cube", "regrasp_hammer"])
 def test_every_collector_kind_runs(name: str):
     key: ModelKey = model_by_name(name)
-    res = run_chunk(key, 0, chunk_seed(0, name, 0), 2)
+    chunk = RECORDING_CHUNK.get(name, 0)
+    res = run_chunk(key, chunk, chunk_seed(0, name, chunk), 2)
     c = res.counts
     assert c["attempts"] == c["success"] + c["type1"] + c["type2"] + c["type3"]
+    assert c["success"] >= 1
     arrays = res.arrays()
     for n, d in zip(key.node_names, key.node_dims, strict=True):
         assert arrays[f"node/{n}"].shape == (c["success"], d)

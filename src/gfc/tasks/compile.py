@@ -563,11 +563,10 @@ class _Builder:
                 self.graph.spatial.append(SpatialFactor(
                     f"hand-over grasps clear @{c.step}", (str(giver_grasp), b.action),
                     GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), GRIPPER_MARGIN), CW))
-                # and each hand on its own arm's side, as at a two-handed pick: of 34 Hammer
-                # Place hand-overs executed (12 trials), the 17 where every receiver IK
-                # solution met the giver's arm had the left grasp 5 cm or less left of the
-                # right one (most 10-16 cm right of it); 11 of the 17 that passed had it 9 cm
-                # or more left
+                # and each hand on its own arm's side, as at a two-handed pick: of 46 Hammer
+                # Place hand-overs executed (12 trials), the 17 where the receiver met the
+                # giver's arm had the left grasp at most 5 cm left of the right one (12 of
+                # them 10-17 cm right of it); 9 of the 17 that passed had it 9 cm or more left
                 if "pre_obj" in b.nodes:
                     arm_of = {c.arm: b.action, other: str(giver_grasp)}
                     X_L, X_R = self.scene.arm_bases["left"], self.scene.arm_bases["right"]
