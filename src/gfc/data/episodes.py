@@ -644,8 +644,9 @@ class _Chunk:
         """A grasp proposal whose open gripper keeps clear of the giver's and that the receiver
         can reach: approaching from its own side (the approach axis along the horizontal
         direction from its base to the object by more than REGRASP_FACING) and not steeply
-        upwards. The first of REGRASP_DRAWS that does, else the first clear one, else the last
-        drawn."""
+        upwards; for TOP_HANDOVER_KINDS, drawn from the part's top with TOP_SHARE, and
+        approaching downwards will do too. The first of REGRASP_DRAWS that does, else the
+        first clear one, else the last drawn."""
         w = self.world
         X_WO, X_WE_giver = w.object_pose(obj), w.ee_pose(w.other(receiver))
         u = gm.position(X_WO) - w.X_WB[receiver][:3, 3]

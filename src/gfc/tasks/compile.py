@@ -401,14 +401,12 @@ class _Builder:
             # every one whose left grasp was 9 cm or more right of the right grasp failed with
             # the arms' links in collision, and every success had it 8.5 cm or more left
             arm_of = {b.call.arm: str(b.action) for b in step_bindings}
-            X_L, X_R = self.scene.arm_bases["left"], self.scene.arm_bases["right"]
-            axis = X_L[:3, 3] - X_R[:3, 3]
             obj_node = step_bindings[0].nodes.get("pre_obj")
             if obj_node is not None and set(arm_of) == {"left", "right"}:
                 self.graph.spatial.append(SpatialFactor(
                     f"two-handed grasps uncrossed @{calls[0].step}",
                     (obj_node, arm_of["left"], arm_of["right"]),
-                    Uncrossed(axis / np.linalg.norm(axis), UNCROSSED_MARGIN), APART_WEIGHT))
+                    Uncrossed(self.leftwards(), UNCROSSED_MARGIN), APART_WEIGHT))
         self.bindings.append(step_bindings)
         self.versions.append(dict(self.cur))
 
@@ -435,6 +433,11 @@ class _Builder:
                 f"grippers clear @{step}", (self.cur["ee(left)"], self.cur["ee(right)"]),
                 GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), GRIPPER_MARGIN),
                 CONSTRAINT_WEIGHT))
+
+    def leftwards(self) -> np.ndarray:
+        """The unit vector in W from the right arm's base to the left arm's."""
+        axis = self.scene.arm_bases["left"][:3, 3] - self.scene.arm_bases["right"][:3, 3]
+        return axis / np.linalg.norm(axis)
 
     def shoulder_W(self, arm: str) -> np.ndarray:
         """The arm's shoulder (SHOULDER_B) in W: the centre of its reach."""
@@ -569,12 +572,10 @@ class _Builder:
                 # them 10-17 cm right of it); 9 of the 17 that passed had it 9 cm or more left
                 if "pre_obj" in b.nodes:
                     arm_of = {c.arm: b.action, other: str(giver_grasp)}
-                    X_L, X_R = self.scene.arm_bases["left"], self.scene.arm_bases["right"]
-                    axis = X_L[:3, 3] - X_R[:3, 3]
                     self.graph.spatial.append(SpatialFactor(
                         f"hand-over grasps uncrossed @{c.step}",
                         (b.nodes["pre_obj"], arm_of["left"], arm_of["right"]),
-                        Uncrossed(axis / np.linalg.norm(axis), HANDOVER_UNCROSSED), CW))
+                        Uncrossed(self.leftwards(), HANDOVER_UNCROSSED), CW))
         if c.skill == "place" and b.action and self.grasp.get(c.arm) and "effect_ee" in b.nodes:
             # the gripper lets go where the held object is placed, still at its grasp:
             # T(object, gripper) = X_OG (grasp read only, as in the carry)
@@ -890,9 +891,9 @@ def box_region(scene: SceneSpec, box: str, kind: str) -> tuple[np.ndarray, np.nd
 #: footprint (the bounds of its T, as the simulator's in-box test takes it) keeps 1 cm in: its
 #: collected placements pass the walls in a quarter of cases, by up to 1 cm. With box_region
 #: alone, Hammer Place's planned placements lay turned by up to 84 degrees, the 29 cm hammer
-#: across the 20 cm box: 10 of the 28 places executed left it on a wall. With no slack, the
-#: planned footprints touched the walls (turned by 20 degrees) and 8 of 40 places executed
-#: still left it tilted on one; with 1 cm, 5 of 40 (20 trials each)
+#: across the 20 cm box: 10 of the 28 places executed did not leave it at rest in the box.
+#: With no slack, the planned footprints touched the walls (turned by 20 degrees) and 8 of
+#: 40 places executed still left it tilted on one; with 1 cm, 5 of 40 (20 trials each)
 BOX_PLACE_SLACK = {"cube": 0.02, "hammer": 0.01}
 
 
