@@ -654,15 +654,16 @@ class _Chunk:
         u /= max(float(np.linalg.norm(u)), 1e-9)
         clear = None
         kind = w.kinds[obj]
+        from_top = kind in TOP_HANDOVER_KINDS
         for _ in range(REGRASP_DRAWS):
             if kind in FACING_HANDOVER_KINDS and self.rng.random() < OPPOSING_SHARE:
                 X_OG = propose_opposing_grasp(kind, gm.inverse(X_WO) @ X_WE_giver, self.rng)
             else:
-                top = kind in TOP_HANDOVER_KINDS and self.rng.random() < TOP_SHARE
+                top = from_top and self.rng.random() < TOP_SHARE
                 X_OG = propose_grasp(kind, self.rng, sides=not top)
             if grippers_clear(X_WO @ X_OG, X_WE_giver):
                 a_W = X_WO[:3, :3] @ X_OG[:3, 2]          # the approach axis in W
-                down = kind in TOP_HANDOVER_KINDS and a_W[2] < -REGRASP_DOWN
+                down = from_top and a_W[2] < -REGRASP_DOWN
                 if (down or float(a_W @ u) > REGRASP_FACING) and a_W[2] < REGRASP_MAX_UP:
                     return X_OG
                 clear = X_OG if clear is None else clear

@@ -9,7 +9,6 @@ if the object then rests on the table / inside the box and is no longer held.
 from __future__ import annotations
 
 import functools
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -41,34 +40,25 @@ def target_frame(world: World, target: str) -> Array:
 TABLE_SLAB_W = ((0.0, 0.0, -0.05), (2.0, 2.0, 0.05))
 
 
-def _gripper_meets(X_WE: Array, boxes_E: Sequence[tuple[Sequence[float], Sequence[float]]],
-                   obstacles_W: Sequence[tuple[Array, Sequence[float]]], margin: float) -> bool:
-    """Whether any gripper box (centre, half extents axis-aligned in E) at ``X_WE`` overlaps
-    any obstacle box (pose in W, half extents)."""
-    X_WE = np.asarray(X_WE, dtype=float)
-    return any(gm.boxes_overlap(X_WE @ gm.make(c), h, X_WO, h_o, margin)
-               for c, h in boxes_E for X_WO, h_o in obstacles_W)
-
-
 def gripper_clears_table(X_WE: Array, margin: float = 0.0) -> bool:
     """Whether the open gripper at the release pose ``X_WE`` keeps clear of the table (gripper
     boxes: gfc.skills.regrasp.GRIPPER_BOXES_E). A side grasp that puts a finger under a lying
     object fails this: Place's IK at the release pose then finds the finger in the table, a
     type-1 failure. (A box's walls: :func:`gripper_clears_walls`.) Geometry only, no
     simulator."""
-    from gfc.skills.regrasp import GRIPPER_BOXES_E
+    from gfc.skills.regrasp import GRIPPER_BOXES_E, gripper_meets
 
-    return not _gripper_meets(X_WE, GRIPPER_BOXES_E,
+    return not gripper_meets(X_WE, GRIPPER_BOXES_E,
                               [(gm.make(TABLE_SLAB_W[0]), TABLE_SLAB_W[1])], margin)
 
 
 def hand_boxes_E() -> tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...]:
-    """The hand and the wrist of GRIPPER_BOXES_E (gfc.skills.regrasp), without the open
-    fingers: a Place lowers its fingers closed on what it holds, which the placement's region
-    keeps off the box's walls; they open only at the release."""
-    from gfc.skills.regrasp import GRIPPER_BOXES_E
+    """The hand and the wrist of the gripper (gfc.skills.regrasp), without the open fingers:
+    a Place lowers its fingers closed on what it holds, which the placement's region keeps
+    off the box's walls; they open only at the release."""
+    from gfc.skills.regrasp import HAND_BOX_E, WRIST_BOX_E
 
-    return (GRIPPER_BOXES_E[0], GRIPPER_BOXES_E[3])
+    return (HAND_BOX_E, WRIST_BOX_E)
 
 
 @functools.cache
@@ -93,8 +83,10 @@ def gripper_clears_walls(X_WE: Array, box_kind: str, X_W_box: Array,
     meets the walls on the way down (Hammer Place, 20 trials: 11 of the 35 failed places).
     Geometry only, no simulator."""
     X_W_box = np.asarray(X_W_box, dtype=float)
+    from gfc.skills.regrasp import gripper_meets
+
     walls_W = [(X_W_box @ X, h) for X, h in box_walls_O(box_kind)]
-    return not _gripper_meets(X_WE, hand_boxes_E(), walls_W, margin)
+    return not gripper_meets(X_WE, hand_boxes_E(), walls_W, margin)
 
 
 class Place(Skill):

@@ -14,6 +14,8 @@ the object then stays in the acting gripper.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from gfc.geometry import Array
@@ -84,12 +86,23 @@ class ReGrasp(Skill):
 #: y from 3.6 to 7 cm either side, the gap between them free, where the object and another
 #: gripper's fingertips may be), and the wrist behind the hand (the last arm links, which a
 #: receiving hand also must not touch)
-GRIPPER_BOXES_E: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...] = (
-    ((0.0, 0.0, -0.085), (0.036, 0.106, 0.05)),
-    ((0.0, 0.053, -0.0195), (0.0145, 0.017, 0.0305)),
-    ((0.0, -0.053, -0.0195), (0.0145, 0.017, 0.0305)),
-    ((0.0, 0.0, -0.2), (0.06, 0.06, 0.065)),
-)
+BoxE = tuple[tuple[float, float, float], tuple[float, float, float]]
+HAND_BOX_E: BoxE = ((0.0, 0.0, -0.085), (0.036, 0.106, 0.05))
+FINGER_BOXES_E: tuple[BoxE, BoxE] = (((0.0, 0.053, -0.0195), (0.0145, 0.017, 0.0305)),
+                                     ((0.0, -0.053, -0.0195), (0.0145, 0.017, 0.0305)))
+WRIST_BOX_E: BoxE = ((0.0, 0.0, -0.2), (0.06, 0.06, 0.065))
+GRIPPER_BOXES_E: tuple[BoxE, ...] = (HAND_BOX_E, *FINGER_BOXES_E, WRIST_BOX_E)
+
+
+def gripper_meets(X_WE: Array, boxes_E: Sequence[tuple[Sequence[float], Sequence[float]]],
+                  obstacles_W: Sequence[tuple[Array, Sequence[float]]], margin: float) -> bool:
+    """Whether any gripper box (centre, half extents axis-aligned in E) at ``X_WE`` overlaps
+    any obstacle box (pose in W, half extents) within ``margin``. No simulator."""
+    from gfc import geometry as gm
+
+    X_WE = np.asarray(X_WE, dtype=float)
+    return any(gm.boxes_overlap(X_WE @ gm.make(c), h, X_WO, h_o, margin)
+               for c, h in boxes_E for X_WO, h_o in obstacles_W)
 
 
 def grippers_clear(X_WE_a: Array, X_WE_b: Array, margin: float = 0.01) -> bool:
@@ -98,12 +111,9 @@ def grippers_clear(X_WE_a: Array, X_WE_b: Array, margin: float = 0.01) -> bool:
     grasp and the giving gripper."""
     from gfc import geometry as gm
 
-    for ca, ha in GRIPPER_BOXES_E:
-        for cb, hb in GRIPPER_BOXES_E:
-            if gm.boxes_overlap(np.asarray(X_WE_a) @ gm.make(ca), ha,
-                                np.asarray(X_WE_b) @ gm.make(cb), hb, margin):
-                return False
-    return True
+    X_WE_b = np.asarray(X_WE_b, dtype=float)
+    return not gripper_meets(X_WE_a, GRIPPER_BOXES_E,
+                             [(X_WE_b @ gm.make(c), h) for c, h in GRIPPER_BOXES_E], margin)
 
 
 def gripper_spheres_E(cell: float = 0.03) -> list[tuple[Array, float]]:

@@ -663,14 +663,15 @@ class _Builder:
             # its head, and every one left the carry's ties and the alignment in conflict
             struck = c.args["obj"]
             top = float(KINDS[self.kinds[struck]].point_O("top")[2])
-            from gfc.skills.regrasp import GRIPPER_BOXES_E
+            from gfc.skills.regrasp import FINGER_BOXES_E, HAND_BOX_E
 
             for arm, held in self.holding.items():
                 grasp = self.grasp.get(arm)
                 if held == struck and grasp is not None:
                     self.graph.spatial.append(SpatialFactor(
                         f"{struck} held below its top ({arm}) @{c.step}", (grasp,),
-                        GraspBelow(GRIPPER_BOXES_E[:3], top, STRUCK_BELOW_MARGIN), CW))
+                        GraspBelow((HAND_BOX_E, *FINGER_BOXES_E), top, STRUCK_BELOW_MARGIN),
+                        CW))
             self.add_energy(f"strike aligned @{c.step}", strike_aligned(),
                             (self.cur[c.args["obj"]], self.cur[c.args["tool"]]), CW)
             self.add_energy(f"nail over brick @{c.step}", nail_over_brick(),
