@@ -635,3 +635,40 @@ def test_reseat_moves_a_placement_out_of_a_box() -> None:
     np.testing.assert_allclose(out[place.nodes["effect_obj"]][0], out[place.action][0])
     X_new = gm.vec9_to_pose(out[place.action][0])
     assert abs(X_new[2, 3] - 0.006) < 1e-9 and X_new[2, 2] > 1 - 1e-9   # still flat on the table
+
+
+def test_a_pick_from_a_box_keeps_the_gripper_clear_of_its_walls() -> None:
+    """Hammer Nail's picks from box2 (the cube) and box1 (the hammer) carry a wall term on the
+    grasp, and it costs nothing exactly when no gripper box meets a wall of box1 (the
+    geometry check the place into a box uses), over grasps drawn around the hammer."""
+    import torch
+
+    from gfc.compose.spatial import GraspClear
+    from gfc.skills.place import box_walls_O
+    from gfc.skills.regrasp import GRIPPER_BOXES_E, gripper_meets
+
+    task = load_task(task_path("hammer_nail"))
+    scene = make_task_scene(task.scene, 0)
+    g = compile_task(task, scene, StubLibrary()).graph
+    walls = {f.name: f for f in g.spatial if "walls" in f.name and "grasp" in f.name}
+    assert set(walls) == {"grasp (left) clear of box2's walls @3",
+                          "grasp (left) clear of box1's walls @5"}
+    f = walls["grasp (left) clear of box1's walls @5"]
+    assert isinstance(f.energy, GraspClear)
+    pick = [t for t in g.temporal if t.name == "5:pick(left, hammer)"][0]
+    assert f.nodes == (pick.action,)
+    X_WO = scene.object("hammer").X_WO
+    box = scene.object("box1")
+    walls_W = [(box.X_WO @ X, h) for X, h in box_walls_O(box.kind)]
+    rng = np.random.default_rng(0)
+    agree = meets = 0
+    for _ in range(300):
+        p = rng.uniform((-0.15, -0.08, -0.02), (0.15, 0.08, 0.12))
+        R = gm.rot_z(rng.uniform(-np.pi, np.pi)) @ gm.rot_x(np.pi + rng.uniform(-0.6, 0.6))
+        X_OG = gm.make(p, R)
+        hit = gripper_meets(X_WO @ X_OG, GRIPPER_BOXES_E, walls_W, 0.0)
+        cost = float(f.energy.energy(torch.as_tensor(gm.pose_to_vec9(X_OG))[None])[0])
+        agree += (cost > 1e-9) == hit
+        meets += hit
+    assert agree == 300
+    assert 30 < meets < 270

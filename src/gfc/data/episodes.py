@@ -311,10 +311,19 @@ SOLID_KINDS = ("cube", "hammer", "nail", "lid", "hook")
 #: successes were on the handle, and the models sampled it about one time in five; at 60,
 #: 60% and 52-56%)
 PART_WEIGHT = {("pot", "handle"): 6.0, ("mug_pink", "handle"): 60.0,
-               ("mug_green", "handle"): 60.0, ("nail", "shaft"): 4.0}
+               ("mug_green", "handle"): 60.0, ("nail", "shaft"): 20.0}
 #: a part no wider than this across both horizontal sides and taller than wide is a vertical
 #: bar (a mug's handle): grasped from outside, fingers closing across it
 BAR_WIDTH = 0.02
+
+
+#: rad a grasp on a bar on the object's axis (the nail's shaft) is pitched down at most: the
+#: hand then stays level, so that it can hold the nail near its middle and below its top
+#: (Strike's pre-condition). Pitched by up to 45 degrees, as at a mug's handle, the hand
+#: stood higher behind the grasp, and the planned nail grasps that kept it below the top sat
+#: 2.3 cm above the tip, 5.6 cm under the centre of mass: the nail turned in the fingers in
+#: 5 of 12 Hammer Nail carries
+ON_AXIS_PITCH = np.pi / 12
 
 
 def is_bar(part: Any) -> bool:
@@ -333,7 +342,8 @@ def propose_bar_grasp(kind: str, part: Any, rng: np.random.Generator) -> Array:
     k = KINDS[kind]
     X_OP = k.part_pose_O(part)
     c = X_OP[:3, 3]
-    if float(np.linalg.norm(c[:2])) < 1e-6:    # a bar on the object's axis (a nail's shaft):
+    on_axis = float(np.linalg.norm(c[:2])) < 1e-6
+    if on_axis:                                # a bar on the object's axis (a nail's shaft):
         t = rng.uniform(-np.pi, np.pi)         # from any side
         u = np.array([np.cos(t), np.sin(t)])
     else:
@@ -344,7 +354,7 @@ def propose_bar_grasp(kind: str, part: Any, rng: np.random.Generator) -> Array:
     a = -np.array([u[0], u[1], 0.0])                                # approach: inward
     y = np.array([-u[1], u[0], 0.0])                                # fingers: across the bar
     R = np.column_stack([np.cross(y, a), y, a])
-    pitch = rng.uniform(0.0, np.pi / 4)                             # from above-outside
+    pitch = rng.uniform(0.0, ON_AXIS_PITCH if on_axis else np.pi / 4)   # from above-outside
     R = Rotation.from_rotvec(-pitch * y).as_matrix() @ R
     R = R @ gm.rot_z(float(rng.choice([0.0, np.pi])) + rng.normal(0.0, 0.08))
     return gm.make(p, R)

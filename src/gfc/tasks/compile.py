@@ -46,7 +46,7 @@ from gfc.compose.spatial import (
 from gfc.errors import GFCError, SpecError
 from gfc.graph.core import FactorGraph, FrameMap, Node, SpatialFactor, TemporalFactor
 from gfc.sim.objects import KINDS
-from gfc.sim.predicates import support_frame
+from gfc.sim.predicates import in_box, support_frame
 from gfc.sim.scene import SceneSpec, other_arm
 from gfc.skills.place import covering
 from gfc.tasks.spec import (
@@ -434,6 +434,19 @@ class _Builder:
                 GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), GRIPPER_MARGIN),
                 CONSTRAINT_WEIGHT))
 
+    def resting_in_box(self, node: str, obj: str) -> str | None:
+        """The box that the observed pose ``node`` of ``obj`` lies in (None if the node is
+        sampled or the object lies in no box)."""
+        n = self.graph.nodes[node]
+        if not n.is_observed:
+            return None
+        X_WO = gm.vec9_to_pose(np.asarray(n.observed, dtype=float))
+        for o in self.scene.objects:
+            if self.kinds.get(o.name) in ("box", "hammer_box") and in_box(
+                    self.kinds[obj], X_WO, self.kinds[o.name], o.X_WO):
+                return o.name
+        return None
+
     def leftwards(self) -> np.ndarray:
         """The unit vector in W from the right arm's base to the left arm's."""
         axis = self.scene.arm_bases["left"][:3, 3] - self.scene.arm_bases["right"][:3, 3]
@@ -530,6 +543,15 @@ class _Builder:
             self.graph.spatial.append(SpatialFactor(
                 f"hand above the table ({c.arm}) @{c.step}", (b.nodes["pre_obj"], b.action),
                 GripperAbove(GRIPPER_BOXES_E, 0.0, PICK_ABOVE_MARGIN), CW))
+        if c.skill == "pick" and b.action and "pre_obj" in b.nodes:
+            box = self.resting_in_box(b.nodes["pre_obj"], c.args["obj"])
+            if box is not None:
+                # and clear of the walls of the box the object lies in: 5 of 36 Hammer Nail
+                # picks of the hammer from box1 had the wrist or a finger in a wall
+                self.graph.spatial.append(SpatialFactor(
+                    f"grasp ({c.arm}) clear of {box}'s walls @{c.step}", (b.action,),
+                    grasp_clear_of_walls(self.scene, box, self.graph.nodes[
+                        b.nodes["pre_obj"]].observed), CW))
         if c.skill in ("pick", "regrasp") and b.action:
             # the open hand and fingers clear of the grasped object's own parts, the gap
             # between the fingers on one of them: composed Pot grasps put a finger in the
@@ -843,6 +865,18 @@ def grasp_clear(kind: str) -> GraspClear:
     return GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS[kind]), 0.0, hold_E=FINGER_GAP_E,
                       hold_depth=GRASP_HOLD_DEPTH_KIND.get(kind, GRASP_HOLD_DEPTH),
                       centre_tol=GRASP_CENTRE_TOL, rings_O=part_rings_O(KINDS[kind]))
+
+
+def grasp_clear_of_walls(scene: SceneSpec, box: str, observed: Any) -> GraspClear:
+    """The open gripper's boxes clear of the walls of ``box``, for a grasp X_OG of an object
+    that rests in it at the observed pose (a 9-vector): the walls in the object's frame."""
+    from gfc.skills.place import box_walls_O
+    from gfc.skills.regrasp import GRIPPER_BOXES_E
+
+    X_OW = gm.inverse(gm.vec9_to_pose(np.asarray(observed, dtype=float)))
+    spec = scene.object(box)
+    walls = [(X_OW @ spec.X_WO @ X, h) for X, h in box_walls_O(spec.kind)]
+    return GraspClear(GRIPPER_BOXES_E, walls, 0.0)
 
 
 def footprint(kind: str) -> tuple[np.ndarray, np.ndarray]:
