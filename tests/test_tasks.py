@@ -13,6 +13,7 @@ from gfc import geometry as gm
 from gfc.compose import sample_plan
 from gfc.compose.analytic import GaussianFactor
 from gfc.errors import GFCError, SpecError
+from gfc.sim import predicates as pr
 from gfc.sim.scene import make_task_scene
 from gfc.tasks import task_names, task_path
 from gfc.tasks.compile import compile_task, skill_spec
@@ -672,3 +673,37 @@ def test_a_pick_from_a_box_keeps_the_gripper_clear_of_its_walls() -> None:
         meets += hit
     assert agree == 300
     assert 30 < meets < 270
+
+
+def test_a_place_on_the_table_keeps_the_footprint_on_its_top() -> None:
+    """Hammer Nail's lid placed on the table carries the table-top term: free with the lid in
+    the table's middle, costly with it 4 cm from the edge (half of it over), and zero
+    exactly when the lid's bounds keep TABLE_EDGE_MARGIN in from every edge."""
+    import torch
+
+    from gfc.compose.spatial import FootprintInside
+    from gfc.sim.scene import TABLE_X, TABLE_Y
+    from gfc.tasks.compile import TABLE_EDGE_MARGIN
+
+    task = load_task(task_path("hammer_nail"))
+    g = compile_task(task, make_task_scene(task.scene, 0), StubLibrary()).graph
+    (f,) = [f for f in g.spatial if f.name == "lid on the table's top @2"]
+    assert isinstance(f.energy, FootprintInside)
+    place = [t for t in g.temporal if t.name == "2:place(left, lid, table)"][0]
+    assert f.nodes[0] in place.nodes
+    rng = np.random.default_rng(0)
+    agree = on = 0
+    for _ in range(300):
+        X = gm.make((rng.uniform(-0.4, 1.05), rng.uniform(-1.1, 1.1), 0.01),
+                    gm.rot_z(rng.uniform(-np.pi, np.pi)))
+        lo, hi = pr.world_aabb("lid", X)
+        m = TABLE_EDGE_MARGIN
+        inside = bool(lo[0] >= TABLE_X[0] + m and hi[0] <= TABLE_X[1] - m and
+                      lo[1] >= TABLE_Y[0] + m and hi[1] <= TABLE_Y[1] - m)
+        cost = float(f.energy.energy(torch.as_tensor(gm.pose_to_vec9(X))[None])[0])
+        agree += (cost < 1e-12) == inside
+        on += inside
+    assert agree == 300
+    assert 30 < on < 270
+    edge = gm.make((0.46, TABLE_Y[1] - 0.04, 0.01))
+    assert float(f.energy.energy(torch.as_tensor(gm.pose_to_vec9(edge))[None])[0]) > 0.0

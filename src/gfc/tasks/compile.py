@@ -667,6 +667,11 @@ class _Builder:
                 f"{obj} on the table @{c.step}", (b.nodes["effect_obj"],),
                 InRegion((-10.0, -10.0, z0 - PLACE_Z[0]), (10.0, 10.0, z0 + PLACE_Z[1])),
                 CONSTRAINT_WEIGHT))
+            # and on the table's top, its footprint in from the edges: a lid placed 4 cm
+            # from Hammer Nail's table edge with half of it over the edge fell off
+            self.graph.spatial.append(SpatialFactor(
+                f"{obj} on the table's top @{c.step}", (b.nodes["effect_obj"],),
+                on_table_top(self.kinds[obj]), CONSTRAINT_WEIGHT))
         elif c.skill == "place" and self.kinds[c.args["target"]] in ("box", "hammer_box") \
                 and self.kinds[c.args["obj"]] != "lid":   # a lid on a box covers it
             lo, hi = box_region(self.scene, c.args["target"], self.kinds[c.args["obj"]])
@@ -877,6 +882,20 @@ def grasp_clear_of_walls(scene: SceneSpec, box: str, observed: Any) -> GraspClea
     spec = scene.object(box)
     walls = [(X_OW @ spec.X_WO @ X, h) for X, h in box_walls_O(spec.kind)]
     return GraspClear(GRIPPER_BOXES_E, walls, 0.0)
+
+
+#: m a footprint placed on the table keeps in from the table's edges
+TABLE_EDGE_MARGIN = 0.03
+
+
+def on_table_top(kind: str) -> FootprintInside:
+    """The footprint of an object of ``kind`` inside the table's top, TABLE_EDGE_MARGIN in
+    from its edges (node: the object)."""
+    from gfc.sim.scene import TABLE_X, TABLE_Y
+
+    centre = ((TABLE_X[0] + TABLE_X[1]) / 2, (TABLE_Y[0] + TABLE_Y[1]) / 2)
+    half = ((TABLE_X[1] - TABLE_X[0]) / 2, (TABLE_Y[1] - TABLE_Y[0]) / 2)
+    return FootprintInside(*footprint(kind), centre, (1.0, 0.0), half, TABLE_EDGE_MARGIN)
 
 
 def footprint(kind: str) -> tuple[np.ndarray, np.ndarray]:
