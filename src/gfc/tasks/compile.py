@@ -46,7 +46,7 @@ from gfc.compose.spatial import (
 from gfc.errors import GFCError, SpecError
 from gfc.graph.core import FactorGraph, FrameMap, Node, SpatialFactor, TemporalFactor
 from gfc.sim.objects import KINDS
-from gfc.sim.predicates import in_box, support_frame
+from gfc.sim.predicates import BOX_INNER, in_box, support_frame
 from gfc.sim.scene import SceneSpec, other_arm
 from gfc.skills.place import covering
 from gfc.tasks.spec import (
@@ -442,7 +442,7 @@ class _Builder:
             return None
         X_WO = gm.vec9_to_pose(np.asarray(n.observed, dtype=float))
         for o in self.scene.objects:
-            if self.kinds.get(o.name) in ("box", "hammer_box") and in_box(
+            if self.kinds.get(o.name) in BOX_INNER and in_box(
                     self.kinds[obj], X_WO, self.kinds[o.name], o.X_WO):
                 return o.name
         return None
@@ -872,7 +872,7 @@ def grasp_clear(kind: str) -> GraspClear:
                       centre_tol=GRASP_CENTRE_TOL, rings_O=part_rings_O(KINDS[kind]))
 
 
-def grasp_clear_of_walls(scene: SceneSpec, box: str, observed: Any) -> GraspClear:
+def grasp_clear_of_walls(scene: SceneSpec, box: str, observed: np.ndarray) -> GraspClear:
     """The open gripper's boxes clear of the walls of ``box``, for a grasp X_OG of an object
     that rests in it at the observed pose (a 9-vector): the walls in the object's frame."""
     from gfc.skills.place import box_walls_O
