@@ -47,7 +47,7 @@ from gfc.errors import GFCError, SpecError
 from gfc.graph.core import FactorGraph, FrameMap, Node, SpatialFactor, TemporalFactor
 from gfc.sim.objects import KINDS
 from gfc.sim.predicates import BOX_INNER, in_box, support_frame
-from gfc.sim.scene import SceneSpec, other_arm
+from gfc.sim.scene import ObjectSpec, SceneSpec, other_arm
 from gfc.skills.place import covering
 from gfc.tasks.spec import (
     ApartSpec,
@@ -434,18 +434,10 @@ class _Builder:
                 GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), GRIPPER_MARGIN),
                 CONSTRAINT_WEIGHT))
 
-    def resting_in_box(self, node: str, obj: str) -> str | None:
-        """The box that the observed pose ``node`` of ``obj`` lies in (None if the node is
-        sampled or the object lies in no box)."""
-        n = self.graph.nodes[node]
-        if not n.is_observed:
-            return None
-        X_WO = gm.vec9_to_pose(np.asarray(n.observed, dtype=float))
-        for o in self.scene.objects:
-            if self.kinds.get(o.name) in BOX_INNER and in_box(
-                    self.kinds[obj], X_WO, self.kinds[o.name], o.X_WO):
-                return o.name
-        return None
+    def box_holding(self, kind: str, X_WO: np.ndarray) -> ObjectSpec | None:
+        """The box of the scene that an object of ``kind`` at X_WO lies in, if any."""
+        return next((o for o in self.scene.objects
+                     if o.kind in BOX_INNER and in_box(kind, X_WO, o.kind, o.X_WO)), None)
 
     def leftwards(self) -> np.ndarray:
         """The unit vector in W from the right arm's base to the left arm's."""
@@ -543,15 +535,16 @@ class _Builder:
             self.graph.spatial.append(SpatialFactor(
                 f"hand above the table ({c.arm}) @{c.step}", (b.nodes["pre_obj"], b.action),
                 GripperAbove(GRIPPER_BOXES_E, 0.0, PICK_ABOVE_MARGIN), CW))
-        if c.skill == "pick" and b.action and "pre_obj" in b.nodes:
-            box = self.resting_in_box(b.nodes["pre_obj"], c.args["obj"])
-            if box is not None:
-                # and clear of the walls of the box the object lies in: 5 of 36 Hammer Nail
+            pre = self.graph.nodes[b.nodes["pre_obj"]]
+            if pre.is_observed:
+                # and clear of the walls of a box the object lies in: 5 of 36 Hammer Nail
                 # picks of the hammer from box1 had the wrist or a finger in a wall
-                self.graph.spatial.append(SpatialFactor(
-                    f"grasp ({c.arm}) clear of {box}'s walls @{c.step}", (b.action,),
-                    grasp_clear_of_walls(self.scene, box, self.graph.nodes[
-                        b.nodes["pre_obj"]].observed), CW))
+                X_WO = gm.vec9_to_pose(np.asarray(pre.observed, dtype=float))
+                box = self.box_holding(self.kinds[c.args["obj"]], X_WO)
+                if box is not None:
+                    self.graph.spatial.append(SpatialFactor(
+                        f"grasp ({c.arm}) clear of {box.name}'s walls @{c.step}", (b.action,),
+                        grasp_clear_of_walls(X_WO, box), CW))
         if c.skill in ("pick", "regrasp") and b.action:
             # the open hand and fingers clear of the grasped object's own parts, the gap
             # between the fingers on one of them: composed Pot grasps put a finger in the
@@ -672,7 +665,7 @@ class _Builder:
             self.graph.spatial.append(SpatialFactor(
                 f"{obj} on the table's top @{c.step}", (b.nodes["effect_obj"],),
                 on_table_top(self.kinds[obj]), CONSTRAINT_WEIGHT))
-        elif c.skill == "place" and self.kinds[c.args["target"]] in ("box", "hammer_box") \
+        elif c.skill == "place" and self.kinds[c.args["target"]] in BOX_INNER \
                 and self.kinds[c.args["obj"]] != "lid":   # a lid on a box covers it
             lo, hi = box_region(self.scene, c.args["target"], self.kinds[c.args["obj"]])
             self.graph.spatial.append(SpatialFactor(
@@ -872,15 +865,14 @@ def grasp_clear(kind: str) -> GraspClear:
                       centre_tol=GRASP_CENTRE_TOL, rings_O=part_rings_O(KINDS[kind]))
 
 
-def grasp_clear_of_walls(scene: SceneSpec, box: str, observed: np.ndarray) -> GraspClear:
+def grasp_clear_of_walls(X_WO: np.ndarray, box: ObjectSpec) -> GraspClear:
     """The open gripper's boxes clear of the walls of ``box``, for a grasp X_OG of an object
-    that rests in it at the observed pose (a 9-vector): the walls in the object's frame."""
+    that rests in it at X_WO: the walls in the object's frame."""
     from gfc.skills.place import box_walls_O
     from gfc.skills.regrasp import GRIPPER_BOXES_E
 
-    X_OW = gm.inverse(gm.vec9_to_pose(np.asarray(observed, dtype=float)))
-    spec = scene.object(box)
-    walls = [(X_OW @ spec.X_WO @ X, h) for X, h in box_walls_O(spec.kind)]
+    X_OW = gm.inverse(X_WO)
+    walls = [(X_OW @ box.X_WO @ X, h) for X, h in box_walls_O(box.kind)]
     return GraspClear(GRIPPER_BOXES_E, walls, 0.0)
 
 
@@ -923,8 +915,6 @@ def footprints_apart(kind_a: str, kind_b: str, margin: float) -> FootprintsApart
 
 def box_region(scene: SceneSpec, box: str, kind: str) -> tuple[np.ndarray, np.ndarray]:
     """World-frame bounds for the COM of an object of ``kind`` resting inside ``box``."""
-    from gfc.sim.predicates import BOX_INNER, support_frame
-
     box_kind = scene.object(box).kind
     X_WT = support_frame(box_kind, scene.object(box).X_WO)
     ix, iy = BOX_INNER[box_kind]
@@ -954,8 +944,6 @@ BOX_PLACE_SLACK = {"cube": 0.02, "hammer": 0.01}
 def footprint_inside(scene: SceneSpec, box: str, kind: str) -> FootprintInside:
     """The footprint of an object of ``kind`` inside ``box``'s inner walls, BOX_PLACE_SLACK
     in from them."""
-    from gfc.sim.predicates import BOX_INNER, support_frame
-
     box_kind = scene.object(box).kind
     X_WT = support_frame(box_kind, scene.object(box).X_WO)
     centre, half = footprint(kind)
