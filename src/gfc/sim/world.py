@@ -41,8 +41,9 @@ from gfc.sim.planning import Carry, PlanningScene, Query, allow, create_table, l
 from gfc.sim.scene import SceneSpec
 
 DT = 1.0 / 240.0
-GRIP_FORCE = 60.0
+GRIP_FORCE = 70.0  # N per finger: the Panda hand's continuous force rating
 VEL_FRACTION = 0.5  # execute at this fraction of the Panda's joint speed limits
+HOLDING_VEL_FRACTION = 0.25  # ... and at this fraction while the arm holds an object
 
 
 class SimulationFailure(RuntimeError):

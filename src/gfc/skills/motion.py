@@ -11,7 +11,7 @@ from gfc import geometry as gm
 from gfc.geometry import Array
 from gfc.sim.arm import FINGER_OPEN
 from gfc.sim.planning import Query
-from gfc.sim.world import Held, World
+from gfc.sim.world import HOLDING_VEL_FRACTION, VEL_FRACTION, Held, World
 from gfc.skills.base import PLANNING_TIMEOUT, fail1, fail2, fail3
 
 APPROACH = 0.10  # m, pre-grasp / pre-place stand-off
@@ -58,7 +58,7 @@ def transit(world: World, arm: str, q_goal: Array, query: Query, what: str) -> N
     res = world.plan(arm, q_goal, query, timeout=PLANNING_TIMEOUT)
     if res.path is None:
         raise fail2(f"motion to the {what} pose: {res.reason}")
-    world.execute_path({arm: res.path})
+    world.execute_path({arm: res.path}, speed=arm_speed(world, arm))
     check_holding(world, arm)
 
 
@@ -71,7 +71,13 @@ def straight(world: World, arm: str, X_WE_goal: Array, query: Query | None, what
         if blocked_type == "type1":
             raise fail1(f"{what}: {reason}")
         raise fail2(f"{what}: {reason}")
-    world.execute_path({arm: path})
+    world.execute_path({arm: path}, speed=arm_speed(world, arm))
+
+
+def arm_speed(world: World, arm: str) -> float:
+    """The fraction of the joint speed limits to move at: slower while holding something, so
+    the wrist's accelerations do not turn the object in the fingers."""
+    return HOLDING_VEL_FRACTION if world.held[arm] is not None else VEL_FRACTION
 
 
 def check_holding(world: World, arm: str) -> None:
