@@ -5,17 +5,23 @@ Each raises :class:`gfc.skills.base.Failure` with the right type, or SimulationF
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+
 import numpy as np
 
 from gfc import geometry as gm
 from gfc.geometry import Array
-from gfc.sim.arm import FINGER_OPEN
+from gfc.sim.arm import FINGER_OPEN, Q_HIGH, Q_LOW
 from gfc.sim.planning import Query
 from gfc.sim.world import HOLDING_VEL_FRACTION, VEL_FRACTION, Held, World
-from gfc.skills.base import PLANNING_TIMEOUT, fail1, fail2, fail3
+from gfc.skills.base import PLANNING_TIMEOUT, Failure, Status, fail1, fail2, fail3
 
 APPROACH = 0.10  # m, pre-grasp / pre-place stand-off
 LIFT = 0.10
+#: the fractions of a stand-off tried in turn where the full one cannot be reached (no IK,
+#: every IK solution in collision, or no path to it): a grasp at the edge of the workspace, or
+#: with the table behind it, often has a pose 10 cm back that the arm cannot take
+STANDOFF_FRACTIONS = (1.0, 0.6, 0.3)
 
 
 def gripper_query(world: World, arm: str) -> Query:
@@ -78,6 +84,66 @@ def arm_speed(world: World, arm: str) -> float:
     """The fraction of the joint speed limits to move at: slower while holding something, so
     the wrist's accelerations do not turn the object in the fingers."""
     return HOLDING_VEL_FRACTION if world.held[arm] is not None else VEL_FRACTION
+
+
+#: IK solutions tried in turn for a motion's target where the planner finds no path to one
+PATH_ATTEMPTS = 3
+
+
+def reach(world: World, arm: str, X_WE: Array, query: Query, what: str) -> None:
+    """Move to X_WE by a collision-free path: solve_target, then transit. Where no path to that
+    IK solution is found, others (IK from random seeds) are tried, up to PATH_ATTEMPTS: the arm
+    is redundant, and a path to the same pose may exist with the elbow elsewhere. Nothing moves
+    until a path is found; if none is, the first attempt's failure is raised."""
+    first: Failure | None = None
+    for k in range(PATH_ATTEMPTS):
+        seed = None if k == 0 else world.rng.uniform(Q_LOW, Q_HIGH)
+        q = solve_target(world, arm, X_WE, query, what, q_seed=seed)
+        try:
+            transit(world, arm, q, query, what)
+            return
+        except Failure as exc:
+            if exc.status == Status.TYPE3:   # raised after the transit moved: a slip
+                raise
+            first = first or exc
+    assert first is not None
+    raise first
+
+
+def reach_standoff(world: World, arm: str, X_WE: Array, distance: float,
+                   away: Callable[[Array, float], Array], query: Query, what: str,
+                   q_seed: Array | None = None) -> None:
+    """Move to a stand-off ``away(X_WE, d)`` from X_WE (a pre-grasp, a pre-place), at the first
+    d of ``distance`` times STANDOFF_FRACTIONS that has a collision-free IK solution and a path
+    to it. Nothing moves until one is found; if none is, the full stand-off's failure is raised.
+    """
+    first: Failure | None = None
+    for f in STANDOFF_FRACTIONS:
+        try:
+            q = solve_target(world, arm, away(X_WE, distance * f), query, what, q_seed=q_seed)
+            transit(world, arm, q, query, what)
+            return
+        except Failure as exc:
+            if exc.status == Status.TYPE3:   # raised after the transit moved: a slip
+                raise
+            first = first or exc
+    assert first is not None
+    raise first
+
+
+def straight_first(world: World, arm: str, goals: Sequence[Array], query: Query | None,
+                   what: str) -> None:
+    """Straight-line motion to the first of ``goals`` that has a straight-line path (a retreat
+    that may be shortened); raises the first goal's failure if none has."""
+    first: Failure | None = None
+    for X in goals:
+        try:
+            straight(world, arm, X, query, what)
+            return
+        except Failure as exc:
+            first = first or exc
+    assert first is not None
+    raise first
 
 
 def check_holding(world: World, arm: str) -> None:

@@ -3,7 +3,8 @@
 Parameters: X_BE, the end-effector pose in the acting arm's base frame B. ``execute_parallel``
 runs two Moves of one step together; when both arms hold the same object (the pot), the
 object is carried rigidly: its path is a straight line / geodesic and each arm follows it by
-IK, and the two targets must keep the two grasps' relative transform (else Type 1).
+IK, and the two targets must keep the two grasps' relative transform (else Type 1). A Move
+whose target has no path from the first IK solution tries others (gfc.skills.motion.reach).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from gfc.skills.base import (
     fail3,
     run_guarded,
 )
-from gfc.skills.motion import check_holding, solve_target, transit
+from gfc.skills.motion import check_holding, reach
 
 RIGID_POS_TOL = 0.01
 RIGID_ROT_TOL = 0.05
@@ -45,8 +46,7 @@ class Move(Skill):
         def body() -> str:
             X_WE = world.X_WB[arm] @ np.asarray(X_BE, dtype=float)
             query = world.query((arm,))
-            q = solve_target(world, arm, X_WE, query, "move")
-            transit(world, arm, q, query, "move")
+            reach(world, arm, X_WE, query, "move")
             check_holding(world, arm)
             return ""
 
@@ -86,8 +86,7 @@ class Move(Skill):
             if not shared:
                 # independent: one after the other, each avoiding the other's current pose
                 for a in serial_order(world, X_WE):
-                    q = solve_target(world, a, X_WE[a], world.query((a,)), f"{a} move")
-                    transit(world, a, q, world.query((a,)), f"{a} move")
+                    reach(world, a, X_WE[a], world.query((a,)), f"{a} move")
                 return ""
             a0, a1 = arms
             h0, h1 = world.held[a0], world.held[a1]

@@ -1,7 +1,8 @@
 """Pick: the gripper picks an object up from where it rests (S5.1).
 
 Parameters: the grasp X_OG (pose of the gripper frame E in the object frame O when grasped).
-Execution: collision-free transit to a pre-grasp 10 cm back along the approach axis,
+Execution: collision-free transit to a pre-grasp 10 cm back along the approach axis (6 or 3 cm
+where 10 cm cannot be reached: gfc.skills.motion.reach_standoff),
 straight-line approach, close the fingers (friction grasp), lift 10 cm straight up.
 """
 
@@ -20,9 +21,9 @@ from gfc.skills.motion import (
     backed_off,
     close_on,
     raised,
+    reach_standoff,
     solve_target,
     straight,
-    transit,
 )
 
 
@@ -48,9 +49,8 @@ class Pick(Skill):
             X_WG = X_WO0 @ np.asarray(X_OG, dtype=float)
             query = world.query((arm,))
             q_grasp = solve_target(world, arm, X_WG, query, "grasp")
-            q_pre = solve_target(world, arm, backed_off(X_WG, APPROACH), query, "pre-grasp",
-                                 q_seed=q_grasp)
-            transit(world, arm, q_pre, query, "pre-grasp")
+            reach_standoff(world, arm, X_WG, APPROACH, backed_off, query, "pre-grasp",
+                           q_seed=q_grasp)
             straight(world, arm, X_WG, query, "approach")
             close_on(world, arm, obj)
             straight(world, arm, raised(world.ee_pose(arm), LIFT), None, "lift")
@@ -105,9 +105,8 @@ def execute_parallel(world: World, grasps: dict[str, tuple[str, Array]]) -> Skil
             X_WG = X_WO0[obj] @ np.asarray(X_OG, dtype=float)
             query = world.query((arm,))
             q_grasp = solve_target(world, arm, X_WG, query, f"{arm} grasp")
-            q_pre = solve_target(world, arm, backed_off(X_WG, APPROACH), query,
-                                 f"{arm} pre-grasp", q_seed=q_grasp)
-            transit(world, arm, q_pre, query, f"{arm} pre-grasp")
+            reach_standoff(world, arm, X_WG, APPROACH, backed_off, query, f"{arm} pre-grasp",
+                           q_seed=q_grasp)
             straight(world, arm, X_WG, query, f"{arm} approach")
             close_on(world, arm, obj)
         objs = {grasps[a][0] for a in arms}

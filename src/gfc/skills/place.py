@@ -2,7 +2,8 @@
 
 Parameters: X_TO, the object's pose in the target's support frame T (the table: the world frame,
 top at z = 0; a box: the centre of its floor's top face, see gfc.sim.predicates.support_frame).
-Execution: transit to 8 cm above the goal, straight descent, open, straight retreat; success
+Execution: transit to 8 cm above the goal (or 4.8 or 2.4 cm where 8 cm cannot be reached),
+straight descent, open, straight retreat (shorter where the full one has no IK); success
 if the object then rests on the table / inside the box and is no longer held.
 """
 
@@ -18,7 +19,16 @@ from gfc.sim import predicates as pr
 from gfc.sim.planning import Query, allow
 from gfc.sim.world import World
 from gfc.skills.base import ParamSpace, Skill, SkillOutcome, SkillSpec, fail1, fail3, run_guarded
-from gfc.skills.motion import backed_off, open_gripper, raised, solve_target, straight, transit
+from gfc.skills.motion import (
+    STANDOFF_FRACTIONS,
+    backed_off,
+    open_gripper,
+    raised,
+    reach_standoff,
+    solve_target,
+    straight,
+    straight_first,
+)
 
 PRE_PLACE = 0.08
 SUPPORT_PENETRATION = 0.012  # how deep a placement may dig into its support (m)
@@ -116,15 +126,15 @@ class Place(Skill):
             q_place = solve_target(world, arm, X_WE, world.query((arm,), (target, obj)),
                                    "place")
             query = world.query((arm,))
-            q_pre = solve_target(world, arm, raised(X_WE, PRE_PLACE), query, "pre-place",
-                                 q_seed=q_place)
-            transit(world, arm, q_pre, query, "pre-place")
+            reach_standoff(world, arm, X_WE, PRE_PLACE, raised, query, "pre-place",
+                           q_seed=q_place)
             descend = Query((arm,), query.carry, allow((obj, target)), 0.0)
             straight(world, arm, X_WE, descend, "descent")
             open_gripper(world, arm)
             world.held[arm] = None
             X_now = world.ee_pose(arm)
-            straight(world, arm, backed_off(X_now, PRE_PLACE), None, "retreat")
+            straight_first(world, arm, [backed_off(X_now, PRE_PLACE * f)
+                                        for f in STANDOFF_FRACTIONS], None, "retreat")
             world.settle_until_still(240)
             X_WO_now = world.object_pose(obj)
             if target == "table":

@@ -7,8 +7,9 @@ S5 leaves collecting real hand-overs open ("with appropriate skill level data, w
 skill separately too"), which is what the collector does (gfc.data.episodes, ``run_regrasp``).
 
 Parameters: the new grasp X_OG in the object frame (as Pick). Execution: transit to a pre-grasp
-10 cm back along the approach axis (the other arm and the object are obstacles), straight
-approach, close, the other arm opens and retreats 8 cm along its own approach axis; success if
+10 cm back along the approach axis (or 6 or 3 cm; the other arm and the object are obstacles),
+straight approach, close, the other arm opens and retreats 8 cm (or less) along its own
+approach axis; success if
 the object then stays in the acting gripper.
 """
 
@@ -23,12 +24,14 @@ from gfc.sim.world import World
 from gfc.skills.base import ParamSpace, Skill, SkillOutcome, SkillSpec, fail1, fail3, run_guarded
 from gfc.skills.motion import (
     APPROACH,
+    STANDOFF_FRACTIONS,
     backed_off,
     close_on,
     open_gripper,
+    reach_standoff,
     solve_target,
     straight,
-    transit,
+    straight_first,
 )
 from gfc.skills.pick import Pick
 
@@ -60,15 +63,15 @@ class ReGrasp(Skill):
             X_WG = world.object_pose(obj) @ np.asarray(X_OG, dtype=float)
             query = world.query((arm,))
             q_grasp = solve_target(world, arm, X_WG, query, "re-grasp")
-            q_pre = solve_target(world, arm, backed_off(X_WG, APPROACH), query,
-                                 "pre-re-grasp", q_seed=q_grasp)
-            transit(world, arm, q_pre, query, "pre-re-grasp")
+            reach_standoff(world, arm, X_WG, APPROACH, backed_off, query, "pre-re-grasp",
+                           q_seed=q_grasp)
             straight(world, arm, X_WG, query, "re-grasp approach")
             close_on(world, arm, obj)
             open_gripper(world, giver)
             world.held[giver] = None
-            straight(world, giver, backed_off(world.ee_pose(giver), RETREAT), None,
-                     "giver retreat")
+            X_WE_giver = world.ee_pose(giver)
+            straight_first(world, giver, [backed_off(X_WE_giver, RETREAT * f)
+                                          for f in STANDOFF_FRACTIONS], None, "giver retreat")
             world.settle(60)
             why = world.grip_check(arm)
             if why:
