@@ -92,13 +92,18 @@ PATH_ATTEMPTS = 3
 
 def reach(world: World, arm: str, X_WE: Array, query: Query, what: str) -> None:
     """Move to X_WE by a collision-free path: solve_target, then transit. Where no path to that
-    IK solution is found, others (IK from random seeds) are tried, up to PATH_ATTEMPTS: the arm
-    is redundant, and a path to the same pose may exist with the elbow elsewhere. Nothing moves
-    until a path is found; if none is, the first attempt's failure is raised."""
+    IK solution is found, others are tried (IK from random seeds, at least OTHER_SOLUTION rad
+    from those tried), up to PATH_ATTEMPTS in all: the arm is redundant, and a path to the same
+    pose may exist with the elbow elsewhere. Nothing moves until a path is found; if none is,
+    the first attempt's failure is raised."""
     first: Failure | None = None
+    tried: list[Array] = []
     for k in range(PATH_ATTEMPTS):
-        seed = None if k == 0 else world.rng.uniform(Q_LOW, Q_HIGH)
-        q = solve_target(world, arm, X_WE, query, what, q_seed=seed)
+        q = solve_target(world, arm, X_WE, query, what) if k == 0 else \
+            _other_solution(world, arm, X_WE, query, tried)
+        if q is None:
+            break
+        tried.append(q)
         try:
             transit(world, arm, q, query, what)
             return
@@ -108,6 +113,23 @@ def reach(world: World, arm: str, X_WE: Array, query: Query, what: str) -> None:
             first = first or exc
     assert first is not None
     raise first
+
+
+#: how far (max over the joints, rad) another IK solution must be from those already tried
+OTHER_SOLUTION = 0.3
+OTHER_SEEDS = 20
+
+
+def _other_solution(world: World, arm: str, X_WE: Array, query: Query,
+                    tried: Sequence[Array]) -> Array | None:
+    ps = world.sync_planning()
+    kin = ps.arms[arm]
+    for _ in range(OTHER_SEEDS):
+        q = kin.ik(X_WE, world.rng.uniform(Q_LOW, Q_HIGH), world.rng, restarts=0,
+                   use_home=False, accept=lambda q: ps.free({arm: q}, query))
+        if q is not None and all(np.max(np.abs(q - t)) > OTHER_SOLUTION for t in tried):
+            return q
+    return None
 
 
 def reach_standoff(world: World, arm: str, X_WE: Array, distance: float,
