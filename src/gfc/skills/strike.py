@@ -14,7 +14,13 @@ from gfc import geometry as gm
 from gfc.sim import predicates as pr
 from gfc.sim.world import World
 from gfc.skills.base import ParamSpace, Skill, SkillOutcome, SkillSpec, fail1, fail3, run_guarded
-from gfc.skills.motion import backed_off, check_holding, open_gripper, straight
+from gfc.skills.motion import (
+    STANDOFF_FRACTIONS,
+    backed_off,
+    check_holding,
+    open_gripper,
+    straight_first,
+)
 
 OVERSHOOT = 0.01
 RELEASE_RETREAT = 0.08  # m the nail-holding gripper backs off after the strike
@@ -63,8 +69,10 @@ class Strike(Skill):
             for other in world.holder_of(nail):
                 open_gripper(world, other)
                 world.held[other] = None
-                straight(world, other, backed_off(world.ee_pose(other), RELEASE_RETREAT), None,
-                         "release the struck nail")
+                X_WE = world.ee_pose(other)
+                straight_first(world, other, [backed_off(X_WE, RELEASE_RETREAT * f)
+                                              for f in STANDOFF_FRACTIONS], None,
+                               "release the struck nail")
             world.settle(60)
             return ""
 
