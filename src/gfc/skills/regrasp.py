@@ -9,8 +9,7 @@ skill separately too"), which is what the collector does (gfc.data.episodes, ``r
 Parameters: the new grasp X_OG in the object frame (as Pick). Execution: transit to a pre-grasp
 10 cm back along the approach axis (or 6 or 3 cm; the other arm and the object are obstacles),
 straight approach, close, the other arm opens and retreats 8 cm (or less) along its own
-approach axis; success if
-the object then stays in the acting gripper.
+approach axis; success if the object then stays in the acting gripper.
 """
 
 from __future__ import annotations
