@@ -5,7 +5,7 @@ Each raises :class:`gfc.skills.base.Failure` with the right type, or SimulationF
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -90,29 +90,41 @@ def arm_speed(world: World, arm: str) -> float:
 PATH_ATTEMPTS = 3
 
 
+def _first_that_moves(attempts: Iterable[Callable[[], None]]) -> None:
+    """Run ``attempts`` in turn until one completes. An attempt that fails before anything moved
+    (any failure but Type 3) passes on to the next; a Type 3 (a slip in an executed motion)
+    ends it. If every attempt fails, the first one's failure is raised."""
+    first: Failure | None = None
+    for attempt in attempts:
+        try:
+            attempt()
+            return
+        except Failure as exc:
+            if exc.status == Status.TYPE3:
+                raise
+            first = first or exc
+    assert first is not None
+    raise first
+
+
 def reach(world: World, arm: str, X_WE: Array, query: Query, what: str) -> None:
     """Move to X_WE by a collision-free path: solve_target, then transit. Where no path to that
     IK solution is found, others are tried (IK from random seeds, at least OTHER_SOLUTION rad
     from those tried), up to PATH_ATTEMPTS in all: the arm is redundant, and a path to the same
     pose may exist with the elbow elsewhere. Nothing moves until a path is found; if none is,
     the first attempt's failure is raised."""
-    first: Failure | None = None
-    tried: list[Array] = []
-    for k in range(PATH_ATTEMPTS):
-        q = solve_target(world, arm, X_WE, query, what) if k == 0 else \
-            _other_solution(world, arm, X_WE, query, tried)
-        if q is None:
-            break
-        tried.append(q)
-        try:
-            transit(world, arm, q, query, what)
-            return
-        except Failure as exc:
-            if exc.status == Status.TYPE3:   # raised after the transit moved: a slip
-                raise
-            first = first or exc
-    assert first is not None
-    raise first
+    tried = [solve_target(world, arm, X_WE, query, what)]
+
+    def attempts() -> Iterator[Callable[[], None]]:
+        yield lambda: transit(world, arm, tried[0], query, what)
+        for _ in range(PATH_ATTEMPTS - 1):
+            q = _other_solution(world, arm, X_WE, query, tried)
+            if q is None:
+                return
+            tried.append(q)
+            yield lambda q=q: transit(world, arm, q, query, what)
+
+    _first_that_moves(attempts())
 
 
 #: how far (max over the joints, rad) another IK solution must be from those already tried
@@ -139,33 +151,18 @@ def reach_standoff(world: World, arm: str, X_WE: Array, distance: float,
     d of ``distance`` times STANDOFF_FRACTIONS that has a collision-free IK solution and a path
     to it. Nothing moves until one is found; if none is, the full stand-off's failure is raised.
     """
-    first: Failure | None = None
-    for f in STANDOFF_FRACTIONS:
-        try:
-            q = solve_target(world, arm, away(X_WE, distance * f), query, what, q_seed=q_seed)
-            transit(world, arm, q, query, what)
-            return
-        except Failure as exc:
-            if exc.status == Status.TYPE3:   # raised after the transit moved: a slip
-                raise
-            first = first or exc
-    assert first is not None
-    raise first
+    def attempt(f: float) -> None:
+        q = solve_target(world, arm, away(X_WE, distance * f), query, what, q_seed=q_seed)
+        transit(world, arm, q, query, what)
+
+    _first_that_moves(lambda f=f: attempt(f) for f in STANDOFF_FRACTIONS)
 
 
 def straight_first(world: World, arm: str, goals: Sequence[Array], query: Query | None,
                    what: str) -> None:
     """Straight-line motion to the first of ``goals`` that has a straight-line path (a retreat
     that may be shortened); raises the first goal's failure if none has."""
-    first: Failure | None = None
-    for X in goals:
-        try:
-            straight(world, arm, X, query, what)
-            return
-        except Failure as exc:
-            first = first or exc
-    assert first is not None
-    raise first
+    _first_that_moves(lambda X=X: straight(world, arm, X, query, what) for X in goals)
 
 
 def check_holding(world: World, arm: str) -> None:
