@@ -90,3 +90,23 @@ def test_reach_tries_another_ik_solution_where_no_path_is_found(world, monkeypat
         reach(world, "left", X_WE, world.query(("left",)), "move")
     assert exc.value.reason == "no path (1)" and len(calls) == motion.PATH_ATTEMPTS
     assert not np.allclose(calls[0], calls[1], atol=1e-3)   # other IK solutions were tried
+
+
+def test_carry_speed_follows_the_held_kind():
+    """An arm moves at VEL_FRACTION when empty, at HOLDING_VEL_FRACTION holding most objects,
+    and at the kind's own carry speed holding a mug (held at the rim, it creeps when slow)."""
+    from gfc.sim.objects import KINDS
+    from gfc.sim.world import HOLDING_VEL_FRACTION, VEL_FRACTION, Held
+
+    w = World(SceneSpec("speed_test", 0, [
+        ObjectSpec("cube", "cube", on_table("cube", 0.35, 0.35)),
+        ObjectSpec("mug_pink", "mug_pink", on_table("mug_pink", 0.35, -0.35))]))
+    try:
+        assert motion.arm_speed(w, "left") == VEL_FRACTION
+        w.held["left"] = Held("cube", np.eye(4))
+        assert motion.arm_speed(w, "left") == HOLDING_VEL_FRACTION < VEL_FRACTION
+        w.held["left"] = Held("mug_pink", np.eye(4))
+        assert motion.arm_speed(w, "left") == KINDS["mug_pink"].carry_speed
+        assert KINDS["mug_pink"].carry_speed != HOLDING_VEL_FRACTION
+    finally:
+        w.close()

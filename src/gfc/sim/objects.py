@@ -50,6 +50,9 @@ class ObjectKind:
     color: tuple[float, float, float, float]
     static: bool = False
     friction: float = 1.0
+    #: the fraction of the joint speed limits an arm carrying this object moves at; None: the
+    #: world's ``HOLDING_VEL_FRACTION``
+    carry_speed: float | None = None
     #: named points (design frame) and directions (unit vectors in O)
     points: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     dirs: dict[str, tuple[float, float, float]] = field(default_factory=dict)
@@ -214,7 +217,11 @@ def _kinds() -> dict[str, ObjectKind]:
             *_ring(MUG_RADIUS, MUG_HEIGHT - 0.008, 0.008, 10, 0.006, 0.1, "wall"),
             Part("box", (0.012, 0.012, 0.05), (MUG_RADIUS + 0.02, 0, 0.045), 0.02,
                  name="handle"),
-        ), color, points={"opening": (0, 0, MUG_HEIGHT)}, dirs={"axis": (0.0, 0.0, 1.0)})
+        ), color, points={"opening": (0, 0, MUG_HEIGHT)}, dirs={"axis": (0.0, 0.0, 1.0)},
+            # held at the rim, a mug creeps in the fingers the longer a carry lasts: of Pour
+            # Cup's moves that slipped at a quarter of the speed limits, most held at half
+            # (replays in CHANGES.md), while the hammer needs the slower carry
+            carry_speed=0.5)
     k["rack"] = ObjectKind("rack", (
         Part("box", (0.12, 0.30, 0.012), (0, 0, 0.15), 0.5, name="shelf"),
         Part("box", (0.12, 0.012, 0.144), (0, 0.144, 0.072), 0.3, name="leg+y"),

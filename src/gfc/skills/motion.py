@@ -12,6 +12,7 @@ import numpy as np
 from gfc import geometry as gm
 from gfc.geometry import Array
 from gfc.sim.arm import FINGER_OPEN, Q_HIGH, Q_LOW
+from gfc.sim.objects import KINDS
 from gfc.sim.planning import Query
 from gfc.sim.world import HOLDING_VEL_FRACTION, VEL_FRACTION, Held, World
 from gfc.skills.base import PLANNING_TIMEOUT, Failure, Status, fail1, fail2, fail3
@@ -82,8 +83,13 @@ def straight(world: World, arm: str, X_WE_goal: Array, query: Query | None, what
 
 def arm_speed(world: World, arm: str) -> float:
     """The fraction of the joint speed limits to move at: slower while holding something, so
-    the wrist's accelerations do not turn the object in the fingers."""
-    return HOLDING_VEL_FRACTION if world.held[arm] is not None else VEL_FRACTION
+    the wrist's accelerations do not turn the object in the fingers, unless the held object's
+    kind sets its own carry speed."""
+    held = world.held[arm]
+    if held is None:
+        return VEL_FRACTION
+    speed = KINDS[world.kinds[held.obj]].carry_speed
+    return HOLDING_VEL_FRACTION if speed is None else speed
 
 
 #: IK solutions tried in turn for a motion's target where the planner finds no path to one
