@@ -707,3 +707,33 @@ def test_a_place_on_the_table_keeps_the_footprint_on_its_top() -> None:
     assert 30 < on < 270
     edge = gm.make((0.46, TABLE_Y[1] - 0.04, 0.01))
     assert float(f.energy.energy(torch.as_tensor(gm.pose_to_vec9(edge))[None])[0]) > 0.0
+
+
+def test_a_pick_keeps_the_wrist_clear_of_nearby_boxes() -> None:
+    """Hammer Nail's nail pick carries a walls term for box2, 28 cm away: a side grasp with the
+    wrist towards box2 costs energy, the same grasp turned to face away from it none. The
+    lid, resting on box1, gets no term for box1."""
+    import torch
+
+    task = load_task(task_path("hammer_nail"))
+    scene = make_task_scene("hammer_nail", 0)
+    g = compile_task(task, scene, StubLibrary()).graph
+    names = [f.name for f in g.spatial]
+    assert "grasp (left) clear of box2's walls @8" in names
+    assert not any(n.startswith("grasp (left) clear of box1's walls @1") for n in names)
+    term = next(f for f in g.spatial if f.name == "grasp (left) clear of box2's walls @8")
+    X_WO = scene.object("nail").X_WO
+    to_nail = X_WO[:2, 3] - scene.object("box2").X_WO[:2, 3]
+    to_nail /= np.linalg.norm(to_nail)
+
+    def side_grasp(approach: np.ndarray) -> np.ndarray:
+        z = np.array([approach[0], approach[1], 0.0])        # the hand's approach, horizontal
+        y = np.array([-approach[1], approach[0], 0.0])       # fingers close horizontally
+        X_WG = np.eye(4)
+        X_WG[:3, :3] = np.column_stack([np.cross(y, z), y, z])
+        X_WG[:3, 3] = X_WO[:3, 3]
+        return gm.inverse(X_WO) @ X_WG
+
+    e = term.energy.energy(torch.tensor(gm.pose_to_vec9(np.stack(
+        [side_grasp(to_nail), side_grasp(-to_nail)]))))
+    assert float(e[0]) > 0.0 and float(e[1]) == 0.0

@@ -45,7 +45,7 @@ from gfc.compose.spatial import (
 )
 from gfc.errors import GFCError, SpecError
 from gfc.graph.core import FactorGraph, FrameMap, Node, SpatialFactor, TemporalFactor
-from gfc.sim.objects import KINDS
+from gfc.sim.objects import KINDS, WALL
 from gfc.sim.predicates import BOX_INNER, in_box, support_frame
 from gfc.sim.scene import ObjectSpec, SceneSpec, other_arm
 from gfc.skills.place import covering
@@ -97,6 +97,9 @@ BASE_FOOTPRINT = ((-0.041, 0.0), (0.117, 0.099))
 #: (19 of 20 candidates), to drop it, rather than by a grasp that can set it down
 PLACE_Z = (0.005, 0.01)
 GRIPPER_MARGIN = 0.01     # m between a gripper and an object the other arm holds
+#: m (in the plane) from an object to be picked within which a box's walls are kept clear of
+#: the grasping hand and wrist (the wrist box reaches 26.5 cm behind the grasp frame)
+NEAR_BOX = 0.40
 #: m from a placing hand's lowest point down to the surface: in the collected hammer places
 #: (table and box) that point was 0.6 mm under to 6.5 mm (median) over it
 HAND_ABOVE_MARGIN = 0.0
@@ -439,6 +442,23 @@ class _Builder:
         return next((o for o in self.scene.objects
                      if o.kind in BOX_INNER and in_box(kind, X_WO, o.kind, o.X_WO)), None)
 
+    def boxes_near(self, X_WO: np.ndarray, exclude: ObjectSpec | None = None
+                   ) -> list[ObjectSpec]:
+        """The scene's boxes whose centre lies within NEAR_BOX of X_WO (in the plane), other
+        than ``exclude`` and any whose outer footprint holds X_WO (a lid on its box)."""
+        out = []
+        for o in self.scene.objects:
+            if o.kind not in BOX_INNER or o is exclude:
+                continue
+            d = gm.inverse(o.X_WO)[:2, :2] @ (X_WO[:2, 3] - o.X_WO[:2, 3])
+            if np.linalg.norm(d) > NEAR_BOX:
+                continue
+            half = np.asarray(BOX_INNER[o.kind]) / 2 + WALL
+            if bool(np.all(np.abs(d) <= half)):
+                continue
+            out.append(o)
+        return out
+
     def leftwards(self) -> np.ndarray:
         """The unit vector in W from the right arm's base to the left arm's."""
         axis = self.scene.arm_bases["left"][:3, 3] - self.scene.arm_bases["right"][:3, 3]
@@ -545,6 +565,13 @@ class _Builder:
                     self.graph.spatial.append(SpatialFactor(
                         f"grasp ({c.arm}) clear of {box.name}'s walls @{c.step}", (b.action,),
                         grasp_clear_of_walls(X_WO, box), CW))
+                # and the hand and wrist clear of the other boxes nearby: a side grasp of the
+                # nail with the wrist towards box2 left no IK solution whose forearm missed
+                # the box's wall (Hammer Nail, 100 trials: 23 of the nail's 87 failed picks)
+                for other in self.boxes_near(X_WO, exclude=box):
+                    self.graph.spatial.append(SpatialFactor(
+                        f"grasp ({c.arm}) clear of {other.name}'s walls @{c.step}",
+                        (b.action,), grasp_clear_of_walls(X_WO, other), CW))
         if c.skill in ("pick", "regrasp") and b.action:
             # the open hand and fingers clear of the grasped object's own parts, the gap
             # between the fingers on one of them: composed Pot grasps put a finger in the
