@@ -144,7 +144,10 @@ class SkillSpec:
         return self.effect if self.model_effect is None else self.model_effect
 
 
-PLANNING_TIMEOUT = 3.0
+#: s a transit's motion planner searches before giving up: of 12 Hammer Nail carries of the
+#: nail under the waiting hammer whose planner gave up after 3 s, 5 of the first 7 replayed
+#: found a path within 10 s
+PLANNING_TIMEOUT = 10.0
 
 
 class Skill:
