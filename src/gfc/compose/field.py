@@ -9,6 +9,7 @@ held at their values, noised to the current σ (a fixed noise draw per candidate
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import torch
@@ -93,8 +94,18 @@ class _PoseBatch:
     groups: list[tuple[_PoseEnergy, list[int], torch.Tensor]]
 
 
-def _pose_batch(terms: list[SpatialTerm], nodes: list[list[tuple[int, bool]]], n: int
-                ) -> _PoseBatch:
+def _cast(energy: _PoseEnergy, dtype: torch.dtype) -> _PoseEnergy:
+    """A copy of ``energy`` with its floating-point tensor parameters in ``dtype``: the energies
+    keep theirs in float64 and convert on every call, some 200 copies per sampling step."""
+    out = copy.copy(energy)
+    for k, v in vars(energy).items():
+        if isinstance(v, torch.Tensor) and v.is_floating_point():
+            setattr(out, k, v.to(dtype))
+    return out
+
+
+def _pose_batch(terms: list[SpatialTerm], nodes: list[list[tuple[int, bool]]], n: int,
+                dtype: torch.dtype = torch.float64) -> _PoseBatch:
     starts = sorted({s for ns in nodes for s, _ in ns})
     row = {s: i for i, s in enumerate(starts)}
     U = len(starts)
@@ -105,7 +116,7 @@ def _pose_batch(terms: list[SpatialTerm], nodes: list[list[tuple[int, bool]]], n
         stacked = e.stacked([terms[i].energy for i in members], n) if e.row_params else e
         pos = torch.tensor([[row[s] + (0 if moved else U) for s, moved in nodes[i]]
                             for i in members], dtype=torch.long)
-        groups.append((stacked, members, pos))
+        groups.append((_cast(stacked, dtype), members, pos))
     idx = (torch.tensor(starts, dtype=torch.long)[:, None] + torch.arange(9)).reshape(-1)
     return _PoseBatch(idx, U, any(not m for ns in nodes for _, m in ns), groups)
 
@@ -279,10 +290,10 @@ class ComposedField:
         one evaluation per group of equal energies (row parameters one row each)."""
         N = xg.shape[0]
         terms = [t for t, _ in auto]
-        key = (N, *(id(t) for t in terms))
+        key = (N, xg.dtype, *(id(t) for t in terms))
         batch = self._pose_batches.get(key)
         if batch is None:   # depends on the terms and N only, not on σ or x
-            batch = self._pose_batches[key] = _pose_batch(terms, nodes, N)
+            batch = self._pose_batches[key] = _pose_batch(terms, nodes, N, xg.dtype)
         U = batch.n_nodes
         p, R = vec9_to_pR(xg[:, batch.starts].reshape(N * U, 9))
         p, R = p.reshape(N, U, 3), R.reshape(N, U, 3, 3)
