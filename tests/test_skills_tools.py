@@ -67,8 +67,10 @@ def _pour_world() -> World:
     return w
 
 
+# 7.5 cm beside the target's axis, no 120° tilt can reach (the lip lies 2.3 cm behind the
+# opening): a steeper tilt's lip does (3.2 or 3.9 cm behind)
 @pytest.mark.parametrize("offset, expect", [(0.0, Status.SUCCESS), (0.05, Status.SUCCESS),
-                                            (0.25, Status.TYPE1)])
+                                            (0.075, Status.SUCCESS), (0.25, Status.TYPE1)])
 def test_pour(offset, expect):
     with _pour_world() as w:
         op = KINDS["mug_pink"].point_O("opening")

@@ -2,12 +2,12 @@
 
 Pre-condition (its spatial factor): the source's opening 3–20 cm above the target's opening and
 within 10 cm of its axis, the target upright (gfc.sim.predicates.pour_aligned). Effect: a
-deterministic tilt of 120° about a horizontal axis through the source's opening, in a
-direction (of 16) that leaves its lip — the rim's lowest point, some 2 cm behind the opening's
-centre at this tilt — over the target's opening, nearest first: each as a collision-checked
-straight-line motion (unchecked, the tilted mug struck the other hand and turned in the
-fingers), then as a planned collision-free motion. Success (``poured``): the source ends tilted
-past horizontal with its lip above the target's opening.
+deterministic tilt of 120°, 135° or 150° about a horizontal axis through the source's opening,
+in a direction (of 16) that leaves its lip — the rim's lowest point, 2.3–3.9 cm behind the
+opening's centre at these tilts — over the target's opening, nearest first: each as a
+collision-checked straight-line motion (unchecked, the tilted mug struck the other hand and
+turned in the fingers), then as a planned collision-free motion. Success (``poured``): the
+source ends tilted past horizontal with its lip above the target's opening.
 """
 
 from __future__ import annotations
@@ -29,7 +29,13 @@ from gfc.skills.base import (
 )
 from gfc.skills.motion import check_holding, solve_target, transit
 
-TILT = np.deg2rad(120.0)
+#: the tilts tried, past horizontal (which ``poured`` requires). Tilted by θ, the lip lies
+#: r·|cos θ| behind the opening's centre (r: the rim's radius), so a steeper tilt reaches
+#: further: with the opening 7-8.6 cm beside the target's axis (the plan's 6.5 cm, and the
+#: drift of the carry), no 120° tilt left the lip over the target (Pour Cup, 14 of 14 such
+#: pours replayed at three speeds)
+TILTS = tuple(np.deg2rad(a) for a in (120.0, 135.0, 150.0))
+TILT_SPEED = 0.4  # the fraction of the joint speed limits the tilt moves at
 
 
 def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -64,14 +70,15 @@ class Pour(Skill):
             X_WE0 = world.ee_pose(arm)
             # tilts about horizontal axes through the opening (each a rigid motion T of the
             # held mug and gripper), those that leave the lip (the rim's lowest point) over
-            # the target's opening first, nearest first
+            # the target's opening first, nearest first, whatever their angle
             tilts = []
-            for t in np.linspace(0, np.pi, 8, endpoint=False):
-                for sign in (1.0, -1.0):
-                    R = _axis_angle(np.array([np.cos(t), np.sin(t), 0.0]), sign * TILT)
-                    T = X_pivot @ gm.make(R=R) @ gm.inverse(X_pivot)
-                    tilts.append((float(np.linalg.norm(pr.lip_point(ks, T @ X_s)[:2] - b[:2])),
-                                  T @ X_WE0))
+            for angle in TILTS:
+                for t in np.linspace(0, np.pi, 8, endpoint=False):
+                    for sign in (1.0, -1.0):
+                        R = _axis_angle(np.array([np.cos(t), np.sin(t), 0.0]), sign * angle)
+                        T = X_pivot @ gm.make(R=R) @ gm.inverse(X_pivot)
+                        miss = float(np.linalg.norm(pr.lip_point(ks, T @ X_s)[:2] - b[:2]))
+                        tilts.append((miss, T @ X_WE0))
             tilts.sort(key=lambda m: m[0])
             goals = [X for miss, X in tilts if miss < pr.MUG_RADIUS] or [tilts[0][1]]
             world.sync_planning()
@@ -82,7 +89,7 @@ class Pour(Skill):
                 if path is not None:
                     break
             if path is not None:
-                world.execute_path({arm: path}, settle_steps=60, speed=0.4)
+                world.execute_path({arm: path}, settle_steps=60, speed=TILT_SPEED)
             else:  # no straight tilt: reach a tilted pose by a planned collision-free motion
                 q, why = None, None
                 for X_goal in goals:
