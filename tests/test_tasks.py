@@ -652,8 +652,15 @@ def test_a_pick_from_a_box_keeps_the_gripper_clear_of_its_walls() -> None:
     scene = make_task_scene(task.scene, 0)
     g = compile_task(task, scene, StubLibrary()).graph
     walls = {f.name: f for f in g.spatial if "walls" in f.name and "grasp" in f.name}
+    # the box each object lies in, and the boxes within NEAR_BOX of it (the lid rests on
+    # box1, so its pick has none for box1; test_a_pick_keeps_the_wrist_clear_of_nearby_boxes)
     assert set(walls) == {"grasp (left) clear of box2's walls @3",
-                          "grasp (left) clear of box1's walls @5"}
+                          "grasp (left) clear of box1's walls @5",
+                          "grasp (left) clear of box2's walls @1",
+                          "grasp (left) clear of box3's walls @1",
+                          "grasp (left) clear of box1's walls @3",
+                          "grasp (left) clear of box2's walls @5",
+                          "grasp (left) clear of box2's walls @8"}
     f = walls["grasp (left) clear of box1's walls @5"]
     assert isinstance(f.energy, GraspClear)
     pick = [t for t in g.temporal if t.name == "5:pick(left, hammer)"][0]
