@@ -144,9 +144,9 @@ class SkillSpec:
         return self.effect if self.model_effect is None else self.model_effect
 
 
-#: s a transit's motion planner searches before giving up: of 12 Hammer Nail carries of the
-#: nail under the waiting hammer whose planner gave up after 3 s, 5 of the first 7 replayed
-#: found a path within 10 s
+#: s a transit's motion planner searches before giving up: of 9 Hammer Nail carries of the
+#: nail under the waiting hammer whose planner had given up after 3 s, 4 found a path within
+#: 10 s in replay
 PLANNING_TIMEOUT = 10.0
 
 

@@ -567,7 +567,8 @@ class _Builder:
                         grasp_clear_of_walls(X_WO, box), CW))
                 # and the hand and wrist clear of the other boxes nearby: a side grasp of the
                 # nail with the wrist towards box2 left no IK solution whose forearm missed
-                # the box's wall (Hammer Nail, 100 trials: 23 of the nail's 87 failed picks)
+                # the box's wall (Hammer Nail, 100 trials: 17 of the nail's 87 failed picks
+                # met box2's walls, 6 box1's)
                 for other in self.boxes_near(X_WO, exclude=box):
                     self.graph.spatial.append(SpatialFactor(
                         f"grasp ({c.arm}) clear of {other.name}'s walls @{c.step}",
