@@ -218,9 +218,9 @@ def _kinds() -> dict[str, ObjectKind]:
             Part("box", (0.012, 0.012, 0.05), (MUG_RADIUS + 0.02, 0, 0.045), 0.02,
                  name="handle"),
         ), color, points={"opening": (0, 0, MUG_HEIGHT)}, dirs={"axis": (0.0, 0.0, 1.0)},
-            # held at the rim, a mug creeps in the fingers the longer a carry lasts: of Pour
-            # Cup's moves that slipped at a quarter of the speed limits, most held at half
-            # (replays in CHANGES.md), while the hammer needs the slower carry
+            # held at the rim, a mug slips on the slower carry the hammer needs: of 8 Pour
+            # Cup moves that had slipped at a quarter of the speed limits, replayed, 4 held
+            # at half and none at a quarter
             carry_speed=0.5)
     k["rack"] = ObjectKind("rack", (
         Part("box", (0.12, 0.30, 0.012), (0, 0, 0.15), 0.5, name="shelf"),

@@ -32,8 +32,8 @@ from gfc.skills.motion import check_holding, solve_target, transit
 #: the tilts tried, past horizontal (which ``poured`` requires). Tilted by θ, the lip lies
 #: r·|cos θ| behind the opening's centre (r: the rim's radius), so a steeper tilt reaches
 #: further: with the opening 7-8.6 cm beside the target's axis (the plan's 6.5 cm, and the
-#: drift of the carry), no 120° tilt left the lip over the target (Pour Cup, 14 of 14 such
-#: pours replayed at three speeds)
+#: drift of the carry), no 120° tilt left the lip over the target (Pour Cup: 14 such pours
+#: failed again in replay at three speeds, and 4 of them passed with these tilts)
 TILTS = tuple(np.deg2rad(a) for a in (120.0, 135.0, 150.0))
 TILT_SPEED = 0.4  # the fraction of the joint speed limits the tilt moves at
 

@@ -565,10 +565,10 @@ class _Builder:
                     self.graph.spatial.append(SpatialFactor(
                         f"grasp ({c.arm}) clear of {box.name}'s walls @{c.step}", (b.action,),
                         grasp_clear_of_walls(X_WO, box), CW))
-                # and the hand and wrist clear of the other boxes nearby: a side grasp of the
-                # nail with the wrist towards box2 left no IK solution whose forearm missed
-                # the box's wall (Hammer Nail, 100 trials: 17 of the nail's 87 failed picks
-                # met box2's walls, 6 box1's)
+                # and the hand and wrist clear of the other boxes nearby: the nail, grasped
+                # from the side, its wrist low, often had every IK solution's forearm in
+                # box2's wall (Hammer Nail, 100 trials: 17 of the nail's 87 failed picks met
+                # box2's walls, 6 box1's)
                 for other in self.boxes_near(X_WO, exclude=box):
                     self.graph.spatial.append(SpatialFactor(
                         f"grasp ({c.arm}) clear of {other.name}'s walls @{c.step}",
