@@ -105,7 +105,7 @@ def _cast(energy: _PoseEnergy, dtype: torch.dtype) -> _PoseEnergy:
 
 
 def _pose_batch(terms: list[SpatialTerm], nodes: list[list[tuple[int, bool]]], n: int,
-                dtype: torch.dtype = torch.float64) -> _PoseBatch:
+                dtype: torch.dtype) -> _PoseBatch:
     starts = sorted({s for ns in nodes for s, _ in ns})
     row = {s: i for i, s in enumerate(starts)}
     U = len(starts)
