@@ -21,7 +21,9 @@ from gfc.tasks.spec import load_task
 
 #: (column, sampler, options); mcmc-low: 10 corrector steps at each level with σ <= 0.3 and
 #: 50 at σ_min, the setting of the README's `eval-skills --sampler mcmc` figures
-SETTINGS = (("ode", "ode", {}), ("sde", "sde", {}), ("mcmc", "mcmc", {"final_steps": 200}),
+#: sde-serial: sde with the temporal and spatial scores one after the other in one thread
+SETTINGS = (("ode", "ode", {}), ("sde", "sde", {}), ("sde-serial", "sde", {"overlap": False}),
+            ("mcmc", "mcmc", {"final_steps": 200}),
             ("mcmc-low", "mcmc", {"corrector_steps": 10, "final_steps": 50,
                                   "corrector_below": 0.3}))
 
@@ -34,10 +36,11 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     library = load_library()
-    print(f"{args.candidates} candidates, 50 steps, {args.threads} thread(s); median of "
-          f"{args.repeats} (sampler wall time, models loaded, graph compiled)")
+    print(f"{args.candidates} candidates, 50 steps, {args.threads} intra-op thread(s); median of "
+          f"{args.repeats}, the settings in alternation (sampler wall time, models loaded, "
+          f"graph compiled)")
     print(f"{'task':16s} {'skills':>6s} {'models':>6s} {'free dims':>9s} "
-          f"{'ode s':>7s} {'sde s':>7s} {'mcmc(200) s':>11s} {'mcmc-low s':>10s}")
+          f"{'ode s':>7s} {'sde s':>7s} {'serial s':>8s} {'mcmc(200) s':>11s} {'mcmc-low s':>10s}")
     for name in task_names():
         task = load_task(task_path(name))
         try:
@@ -46,15 +49,17 @@ def main() -> None:
             print(f"{name:16s} {task.horizon:6d}  skipped: {exc}")
             continue
         layout = ct.graph.compile()
-        times = {}
-        for label, sampler, opts in SETTINGS:
-            sample_plan(layout, args.candidates, sampler=sampler, seed=0, **opts)   # warm-up
-            ts = [sample_plan(layout, args.candidates, sampler=sampler, seed=r, **opts).seconds
-                  for r in range(args.repeats)]
-            times[label] = statistics.median(ts)
+        runs: dict[str, list[float]] = {label: [] for label, _, _ in SETTINGS}
+        for _, sampler, opts in SETTINGS:                                       # warm-up
+            sample_plan(layout, args.candidates, sampler=sampler, seed=0, **opts)
+        for r in range(args.repeats):    # the settings in alternation: the machine's speed drifts
+            for label, sampler, opts in SETTINGS:
+                runs[label].append(sample_plan(layout, args.candidates, sampler=sampler, seed=r,
+                                               **opts).seconds)
+        times = {label: statistics.median(ts) for label, ts in runs.items()}
         print(f"{name:16s} {task.horizon:6d} {len(layout.groups):6d} {layout.free_dim:9d} "
-              f"{times['ode']:7.3f} {times['sde']:7.3f} {times['mcmc']:11.3f} "
-              f"{times['mcmc-low']:10.3f}")
+              f"{times['ode']:7.3f} {times['sde']:7.3f} {times['sde-serial']:8.3f} "
+              f"{times['mcmc']:11.3f} {times['mcmc-low']:10.3f}")
 
 
 if __name__ == "__main__":

@@ -95,3 +95,36 @@ def test_batched_spatial_score_matches_term_by_term(hammer_nail) -> None:  # typ
         xf = field.full(x, sigma)
         got, want = field.spatial_score(xf, sigma), _term_by_term(layout, xf, sigma)
         assert torch.allclose(got, want, rtol=1e-4, atol=1e-5 * float(want.abs().max()))
+
+
+def test_overlapped_field_is_the_serial_one(hammer_nail) -> None:  # type: ignore
+    """The temporal score computed in a second thread, beside the spatial score, gives the same
+    composed score to the bit, and the thread runs under the caller's grad mode."""
+    layout = hammer_nail
+    g = torch.Generator().manual_seed(3)
+    x = torch.randn(4, layout.free_dim, generator=g) * 0.4
+    serial, overlapped = ComposedField(layout, overlap=False), ComposedField(layout)
+    with torch.no_grad():
+        for sigma in (0.01, 0.7):
+            assert torch.equal(overlapped(x, sigma), serial(x, sigma))
+    seen = []
+
+    def temporal(xf: torch.Tensor, sigma: float) -> torch.Tensor:
+        seen.append(torch.is_grad_enabled())
+        return torch.zeros_like(xf)
+
+    overlapped.temporal_score = temporal  # type: ignore[method-assign]
+    with torch.no_grad():
+        overlapped(x, 0.1)
+    assert seen == [False]
+
+
+def test_an_error_in_the_overlapped_temporal_score_reaches_the_caller(hammer_nail) -> None:  # type: ignore
+    field = ComposedField(hammer_nail)
+
+    def broken(xf: torch.Tensor, sigma: float) -> torch.Tensor:
+        raise RuntimeError("model exploded")
+
+    field.temporal_score = broken  # type: ignore[method-assign]
+    with pytest.raises(RuntimeError, match="model exploded"):
+        field(torch.zeros(2, hammer_nail.free_dim), 0.1)

@@ -10,7 +10,9 @@ held at their values, noised to the current σ (a fixed noise draw per candidate
 from __future__ import annotations
 
 import copy
+import threading
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
@@ -164,14 +166,18 @@ def model_stacks(groups: list[ModelGroup]) -> tuple[list[_ModelStack], list[Mode
 
 class ComposedField:
     """``stack_models``: learned models whose networks have one shape run as one stacked
-    forward pass per step (the same function; False runs each model's own forward pass)."""
+    forward pass per step (the same function; False runs each model's own forward pass).
+    ``overlap``: the temporal score runs in a second thread while this one computes the
+    spatial score (the same values: the two are independent and summed in one order). Most
+    of either is small tensor ops that release the GIL, so on two cores they overlap."""
 
     def __init__(self, layout: Layout, *, obs_noise: torch.Tensor | None = None,
-                 stack_models: bool = True) -> None:
+                 stack_models: bool = True, overlap: bool = True) -> None:
         self.layout = layout
         self.obs_noise = obs_noise   # (N, O) fixed standard-normal draw, or None for clean values
         self.evaluations = 0
         self.stack_models = stack_models
+        self.overlap = overlap
         self._stacks: tuple[list[_ModelStack], list[ModelGroup]] | None = None
         # per set of autograd terms: (representative, member positions, stacked index (T, D))
         self._groups: dict[tuple[int, ...],
@@ -314,7 +320,38 @@ class ComposedField:
         self.evaluations += 1
         L = self.layout
         xf = self.full(x, sigma)
-        score = self.temporal_score(xf, sigma) * L.comp_weight.to(x.dtype)   # Eq. S4 compensation
-        if L.spatial:
-            score = score + self.spatial_score(xf, sigma)
+        if self.overlap and L.spatial and L.groups:
+            temporal = _in_thread(self.temporal_score, xf, sigma)
+            spatial = self.spatial_score(xf, sigma)
+            score = temporal() * L.comp_weight.to(x.dtype) + spatial  # Eq. S4 compensation
+        else:
+            score = self.temporal_score(xf, sigma) * L.comp_weight.to(x.dtype)   # Eq. S4
+            if L.spatial:
+                score = score + self.spatial_score(xf, sigma)
         return score[:, L.free_idx]
+
+
+def _in_thread(fn: Any, *args: Any) -> Any:
+    """Start ``fn(*args)`` in a new thread, under the caller's grad mode; returns a function
+    that waits for it and returns its result or raises its exception. A thread per call, not
+    a pool: nothing is left running (a later fork of this process copies no live thread)."""
+    grad = torch.is_grad_enabled()
+    box: dict[str, Any] = {}
+
+    def run() -> None:
+        try:
+            with torch.set_grad_enabled(grad):
+                box["value"] = fn(*args)
+        except BaseException as exc:  # re-raised in the caller's thread
+            box["error"] = exc
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+
+    def result() -> Any:
+        t.join()
+        if "error" in box:
+            raise box["error"]
+        return box["value"]
+
+    return result

@@ -29,13 +29,15 @@ class SampleResult:
 def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler: str = "mcmc",
                 seed: int = 0, schedule: NoiseSchedule = DEFAULT_SCHEDULE, compensate: bool = True,
                 progress: bool = False, dtype: torch.dtype = torch.float32,
-                denoise: bool = False, **sampler_options: Any) -> SampleResult:
+                denoise: bool = False, overlap: bool = True, **sampler_options: Any
+                ) -> SampleResult:
     """Draw ``n`` candidate plans. Same seed, same samples.
 
     The samplers stop at σ_min, so samples carry noise of that level (σ_min = 0.01 is 5 mm in
     positions). ``denoise`` adds one last step to σ = 0 with the composed score
     (x + σ_min² ∇log p, Tweedie's estimate): what a plan to be executed wants. Off by default,
-    so that samples follow the composed law at σ_min.
+    so that samples follow the composed law at σ_min. ``overlap``: the temporal score in a
+    second thread beside the spatial one (:class:`ComposedField`; the same samples).
     """
     if sampler not in SAMPLERS:
         raise GFCError(f"unknown sampler {sampler!r} (choose from {', '.join(SAMPLERS)})")
@@ -49,7 +51,7 @@ def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler
     sigmas = schedule.sigmas(steps)
     x = torch.randn(n, layout.free_dim, generator=gen, dtype=layout.dtype) * float(sigmas[0])
     obs_noise = torch.randn(n, int(layout.obs_idx.numel()), generator=gen, dtype=layout.dtype)
-    field = ComposedField(layout, obs_noise=obs_noise)
+    field = ComposedField(layout, obs_noise=obs_noise, overlap=overlap)
     bar = tqdm(total=steps + (1 if sampler == "mcmc" else 0), desc=f"sample ({sampler})",
                disable=not progress, leave=False)
     t0 = time.perf_counter()
