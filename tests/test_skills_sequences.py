@@ -81,3 +81,31 @@ def test_parallel_moves_run_in_the_order_that_leaves_room():
         assert out.ok, out.reason
         for a, X in targets.items():
             assert gm.pose_distance(world.ee_pose(a), X)[0] < 0.01
+
+
+def test_parallel_moves_take_the_other_order_when_the_first_arm_cannot_start(monkeypatch):
+    """The same two Moves with the wrong order chosen: the right arm cannot start (its target
+    is where the left hand is, and nothing moves), so the left goes first, then the right."""
+    import numpy as np
+
+    from gfc import geometry as gm
+    from gfc.skills import move as move_mod
+    from gfc.skills.base import Failure
+    from gfc.skills.motion import reach
+
+    monkeypatch.setattr(move_mod, "serial_order", lambda world, X_WE: ("right", "left"))
+    with World(make_task_scene("hammer_place", 0), seed=0) as world:
+        down = gm.rot_x(np.pi)
+        here = gm.make((0.45, 0.0, 0.35), down)
+        assert move_mod.Move.execute(world, "left", gm.inverse(world.X_WB["left"]) @ here).ok
+        targets = {"right": gm.make((0.45, 0.02, 0.35), down),
+                   "left": gm.make((0.45, 0.35, 0.35), down)}
+        q_right = world.arm_q("right")
+        with pytest.raises(Failure):           # the chosen order's first Move cannot start
+            reach(world, "right", targets["right"], world.query(("right",)), "right move")
+        assert np.allclose(world.arm_q("right"), q_right, atol=1e-3)   # and nothing moved
+        out = move_mod.Move.execute_parallel(world, {a: gm.inverse(world.X_WB[a]) @ X
+                                                     for a, X in targets.items()})
+        assert out.ok, out.reason
+        for a, X in targets.items():
+            assert gm.pose_distance(world.ee_pose(a), X)[0] < 0.01

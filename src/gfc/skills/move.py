@@ -15,10 +15,12 @@ from gfc import geometry as gm
 from gfc.geometry import Array
 from gfc.sim.world import World
 from gfc.skills.base import (
+    Failure,
     ParamSpace,
     Skill,
     SkillOutcome,
     SkillSpec,
+    Status,
     fail1,
     fail2,
     fail3,
@@ -85,8 +87,7 @@ class Move(Skill):
             shared = len(arms) == 2 and len(objs) == 2 and len(set(objs.values())) == 1
             if not shared:
                 # independent: one after the other, each avoiding the other's current pose
-                for a in serial_order(world, X_WE):
-                    reach(world, a, X_WE[a], world.query((a,)), f"{a} move")
+                serial_moves(world, X_WE)
                 return ""
             a0, a1 = arms
             h0, h1 = world.held[a0], world.held[a1]
@@ -129,6 +130,37 @@ def serial_order(world: World, X_WE: dict[str, Array]) -> tuple[str, ...]:
         return arms
     finally:
         world.sync_planning()
+
+
+def serial_moves(world: World, X_WE: dict[str, Array]) -> None:
+    """Two independent Moves of one step, one after the other, in :func:`serial_order`. Where
+    the first arm cannot start (no IK, every IK solution in collision, no path: nothing has
+    moved), the other order is tried: the second arm first, then the first. If that fails too
+    before anything moved, the first order's failure is raised."""
+    order = serial_order(world, X_WE)
+
+    def go(a: str) -> None:
+        reach(world, a, X_WE[a], world.query((a,)), f"{a} move")
+
+    if len(order) != 2:
+        for a in order:
+            go(a)
+        return
+    first, second = order
+    try:
+        go(first)
+    except Failure as exc:
+        if exc.status == Status.TYPE3:     # it moved, and slipped: nothing to retry
+            raise
+        try:
+            go(second)
+        except Failure as exc2:
+            if exc2.status == Status.TYPE3:
+                raise
+            raise exc from None
+        go(first)
+        return
+    go(second)
 
 
 def carry_dual(world: World, arms: tuple[str, str], X_WO_goal: Array, step: float = 0.01,
