@@ -683,7 +683,7 @@ class GripperAbove(_GripperBoxesHeight):
     in a box, the hand would be under its floor."""
 
     n_nodes = 2
-    row_params = ("height",)
+    row_params = ("height", "margin")
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:
         (po, Ro), (pg, Rg) = poses
@@ -693,8 +693,8 @@ class GripperAbove(_GripperBoxesHeight):
         z = po[:, 2] + (up * pg).sum(-1)                                 # height of E
         centre = z[:, None] + z_E @ self.box_c.to(dt).T                  # (N, K) box centres
         lowest = centre - z_E.abs() @ self.box_h.to(dt).T                # minus half heights
-        height = _t(self.height, po)
-        floor = (height[:, None] if height.ndim == 1 else height) + self.margin
+        floor = _t(self.height, po) + _t(self.margin, po)                # () or one per row
+        floor = floor[:, None] if floor.ndim == 1 else floor
         return (((floor - lowest).clamp_min(0.0) / POS_SCALE) ** 2).sum(-1)
 
 
