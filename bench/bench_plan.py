@@ -1,7 +1,7 @@
 """Sampling time of 10 candidate plans for every task with the shipped skill library
 (the paper: 2.6 s for Pour Cup, 6 s for Hammer Nail on an RTX A6000).
 
-Run: .venv/bin/python bench/bench_plan.py [--repeats 5]
+Run: .venv/bin/python bench/bench_plan.py [--repeats 5] [--tasks hammer_nail ...]
 """
 
 from __future__ import annotations
@@ -33,7 +33,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--candidates", type=int, default=10)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--tasks", nargs="+", default=None, help="only these tasks (default: all)")
     args = ap.parse_args()
+    names = task_names()
+    unknown = sorted(set(args.tasks or ()) - set(names))
+    if unknown:
+        ap.error(f"unknown task(s) {', '.join(unknown)}; known: {', '.join(names)}")
     torch.set_num_threads(args.threads)
     library = load_library()
     print(f"{args.candidates} candidates, 50 steps, {args.threads} intra-op thread(s); median of "
@@ -41,7 +46,7 @@ def main() -> None:
           f"graph compiled)")
     print(f"{'task':16s} {'skills':>6s} {'models':>6s} {'free dims':>9s} "
           f"{'ode s':>7s} {'sde s':>7s} {'serial s':>8s} {'mcmc(200) s':>11s} {'mcmc-low s':>10s}")
-    for name in task_names():
+    for name in args.tasks or names:
         task = load_task(task_path(name))
         try:
             ct = compile_task(task, make_task_scene(task.scene, 0), library)
