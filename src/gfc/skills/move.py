@@ -15,18 +15,16 @@ from gfc import geometry as gm
 from gfc.geometry import Array
 from gfc.sim.world import World
 from gfc.skills.base import (
-    Failure,
     ParamSpace,
     Skill,
     SkillOutcome,
     SkillSpec,
-    Status,
     fail1,
     fail2,
     fail3,
     run_guarded,
 )
-from gfc.skills.motion import check_holding, reach
+from gfc.skills.motion import _first_that_moves, check_holding, reach
 
 RIGID_POS_TOL = 0.01
 RIGID_ROT_TOL = 0.05
@@ -136,31 +134,18 @@ def serial_moves(world: World, X_WE: dict[str, Array]) -> None:
     """Two independent Moves of one step, one after the other, in :func:`serial_order`. Where
     the first arm cannot start (no IK, every IK solution in collision, no path: nothing has
     moved), the other order is tried: the second arm first, then the first. If that fails too
-    before anything moved, the first order's failure is raised."""
+    before anything moved, the first order's failure is raised (``_first_that_moves``)."""
     order = serial_order(world, X_WE)
+    started: list[str] = []
 
-    def go(a: str) -> None:
+    def start(a: str) -> None:
         reach(world, a, X_WE[a], world.query((a,)), f"{a} move")
+        started.append(a)
 
-    if len(order) != 2:
-        for a in order:
-            go(a)
-        return
-    first, second = order
-    try:
-        go(first)
-    except Failure as exc:
-        if exc.status == Status.TYPE3:     # it moved, and slipped: nothing to retry
-            raise
-        try:
-            go(second)
-        except Failure as exc2:
-            if exc2.status == Status.TYPE3:
-                raise
-            raise exc from None
-        go(first)
-        return
-    go(second)
+    _first_that_moves(lambda a=a: start(a) for a in order)
+    for a in order:
+        if a not in started:
+            reach(world, a, X_WE[a], world.query((a,)), f"{a} move")
 
 
 def carry_dual(world: World, arms: tuple[str, str], X_WO_goal: Array, step: float = 0.01,
