@@ -55,6 +55,24 @@ def test_strike_misaligned_is_type1():
         assert Strike.execute(w, "left").status is Status.TYPE1  # holds no hammer
 
 
+def test_strike_miss_names_what_the_arm_met(monkeypatch):
+    """A miss reports what the striking arm or the hammer touched on the way down (here the
+    execution is made to report the forearm on the table and no hit)."""
+    with _strike_world() as w:
+        assert _hammer_above_nail(w, 0.05).ok
+        seen = {}
+
+        def fake(self, paths, *a, watch=(), **kw):
+            seen["watch"] = watch
+            return {("right", "table")}
+
+        monkeypatch.setattr(World, "execute_path", fake)
+        o = Strike.execute(w, "right")
+    assert o.status is Status.TYPE3
+    assert o.reason == "the hammer head did not hit the nail (right met table)"
+    assert ("hammer", "nail") in seen["watch"] and ("hammer", "brick") in seen["watch"]
+
+
 def _pour_world() -> World:
     s = SceneSpec("pour_test", 0, [
         ObjectSpec("mug_pink", "mug_pink", on_table("mug_pink", 0.45, 0.35, np.pi * 0.75)),

@@ -58,10 +58,15 @@ class Strike(Skill):
             path, reason = world.cartesian_path(arm, X_goal, None, step=0.005)
             if path is None:
                 raise fail1(f"strike motion: {reason}")
-            hits = world.execute_path({arm: path}, settle_steps=60, speed=0.9,
-                                      watch=((hammer, nail),))
-            if not hits:
-                raise fail3("the hammer head did not hit the nail")
+            # besides the hit, what the striking arm and the hammer meet on the way down (the
+            # descent is not collision-checked), named in the failure of a miss
+            holders = tuple(world.holder_of(nail))
+            watch = ((hammer, nail), *((x, y) for x in (arm, hammer)
+                                       for y in ("table", brick, *holders)))
+            touched = world.execute_path({arm: path}, settle_steps=60, speed=0.9, watch=watch)
+            if (hammer, nail) not in touched:
+                met = "; ".join(f"{x} met {y}" for x, y in watch[1:] if (x, y) in touched)
+                raise fail3("the hammer head did not hit the nail" + (f" ({met})" if met else ""))
             check_holding(world, arm)
             world.events.append({"event": "struck", "hammer": hammer, "nail": nail,
                                  "brick": brick})
