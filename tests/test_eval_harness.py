@@ -103,3 +103,27 @@ def test_failure_table_counts_the_judged_execution() -> None:
     assert [r["type2"] for r in rows] == [0, 1, 0, 0]
     assert [r["type3"] for r in rows] == [1, 0, 0, 0]
     assert [r["accumulated_success"] for r in rows] == [3, 2, 2, 1]
+
+
+def _outcomes(path: Path) -> dict[int, object]:
+    """Per trial: what the planner chose and what each executed candidate did (timings out)."""
+    out = {}
+    for line in path.read_text().splitlines():
+        rec = json.loads(line)
+        out[rec["trial"]] = (rec["goal_energies"], [
+            (e["success"], [(s["step"], s["status"], s["reason"]) for s in e["steps"]])
+            for e in rec["executions"]])
+    return out
+
+
+@pytest.mark.slow
+def test_trial_records_do_not_depend_on_the_workers(tmp_path: Path) -> None:
+    """Every trial runs in a fresh process, so one run on one worker and one on two (which
+    hands the trials out in another order) record the same plans and the same executions."""
+    cfg = TrialConfig("hammer_place", "gfc", candidates=4, top=2, steps=20)
+    evaluate(cfg, trials=2, seed=5, out=tmp_path / "one", workers=1, progress=False)
+    evaluate(cfg, trials=2, seed=5, out=tmp_path / "two", workers=2, progress=False)
+    one = _outcomes(tmp_path / "one" / "trials.jsonl")
+    two = _outcomes(tmp_path / "two" / "trials.jsonl")
+    assert set(one) == {0, 1}
+    assert one == two

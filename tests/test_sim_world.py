@@ -189,6 +189,62 @@ def test_a_coarse_path_through_a_thin_obstacle_is_planned_again_finely():
     assert crossing, "the path goes through the hole"
 
 
+class _WallScene:
+    """A joint-space wall across joint 0 at 0.5 rad with no way through: every query across it
+    runs out of its budget. Counts its checks."""
+
+    def __init__(self) -> None:
+        self.checks = 0
+
+    def free(self, qs: dict, query: Query) -> bool:
+        self.checks += 1
+        return not 0.49 <= qs["left"][0] <= 0.51
+
+
+def test_the_planner_stops_after_a_check_budget_not_a_time():
+    from gfc.sim.motion import CHECK_SECONDS
+
+    ps = _WallScene()
+    res = plan_joint_path(ps, "left", np.zeros(7), np.r_[1.0, np.zeros(6)], Query(("left",)),
+                          timeout=0.4)  # type: ignore[arg-type]
+    budget = int(0.4 / CHECK_SECONDS)
+    assert res.path is None and f"{budget} collision checks" in res.reason
+    # the planner's checks plus the few of the endpoints and the straight edge before it
+    assert budget <= ps.checks <= budget + 400
+
+
+_SLOW_PLAN = """
+import os, time, numpy as np
+from gfc.sim.motion import plan_joint_path
+from gfc.sim.planning import Query
+class Slab:
+    def free(self, qs, query):
+        if os.environ.get("SLOW"):
+            time.sleep(2e-4)
+        q = qs["left"]
+        return not (0.511 <= q[0] <= 0.516 and not 0.3 <= q[1] <= 0.6)
+res = plan_joint_path(Slab(), "left", np.zeros(7), np.r_[1.0, np.zeros(6)], Query(("left",)),
+                      timeout=10.0)
+print(np.round(np.array(res.path), 9).tolist())
+"""
+
+
+def test_a_planned_path_does_not_depend_on_the_machine_speed():
+    """The same query in two fresh processes, one with every collision check 0.2 ms slower
+    (a busy machine): the same path, simplification included."""
+    import os
+
+    runs = []
+    for slow in ("", "1"):
+        env = {**os.environ, "SLOW": slow}
+        r = subprocess.run([sys.executable, "-c", _SLOW_PLAN], capture_output=True, text=True,
+                           env=env, timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]
+        runs.append(r.stdout.strip().splitlines()[-1])
+    assert runs[0] == runs[1]
+    assert len(eval(runs[0])) >= 3   # noqa: S307 - our own printout: a path with a detour
+
+
 def test_render_shows_a_scene(hammer_world, tmp_path):
     img = render_rgb(hammer_world, 640, 480)
     assert img.shape == (480, 640, 3)

@@ -217,12 +217,14 @@ def evaluate(cfg: TrialConfig, *, trials: int, seed: int, out: Path, workers: in
         if todo:
             if run is not None:
                 results: Iterator[dict[str, Any]] = run(todo)
-            elif workers <= 1:
-                _init_worker(cfg.key())
-                results = (_run_one(a) for a in todo)
             else:
+                # a fresh process per trial: the motion planner's random numbers come from one
+                # sequence per process, so a trial run after others would plan differently
+                # (gfc.sim.motion); so a trial's record depends on its seed alone, not on the
+                # number of workers or on which trials a worker ran before
                 ctx = mp.get_context("spawn")
-                pool = ctx.Pool(workers, initializer=_init_worker, initargs=(cfg.key(),))
+                pool = ctx.Pool(max(1, workers), initializer=_init_worker,
+                                initargs=(cfg.key(),), maxtasksperchild=1)
                 results = pool.imap_unordered(_run_one, todo)
             for rec in results:
                 fh.write(json.dumps(rec) + "\n")
@@ -230,7 +232,7 @@ def evaluate(cfg: TrialConfig, *, trials: int, seed: int, out: Path, workers: in
                 os.fsync(fh.fileno())
                 done[int(rec["trial"])] = rec
                 bar.update(1)
-            if run is None and workers > 1:
+            if run is None:
                 pool.close()
                 pool.join()
     bar.close()

@@ -13,6 +13,14 @@ the path it finds at ``EDGE_STEP``; only a path that fails that check is searche
 collision checks (about 12 ms), and RRT-Connect ran out of its 3 s on paths it finds at the
 coarse step: of 6 Pour Cup carries that had failed so, 4 found a path in 3 s (4 in 20 s at
 ``EDGE_STEP``).
+
+Reproducibility: the planner and the path simplifier stop after a number of collision checks,
+not after a time (``timeout`` seconds buy ``timeout / CHECK_SECONDS`` checks), so a query
+gives the same path on a busy machine as on an idle one; a wall-clock limit of
+``WALL_FACTOR`` times the nominal time stays as a safety net only. OMPL's random numbers come
+from one seed sequence per process (its seed cannot be reset once drawn from), so a query's
+path also depends on the queries the process made before it: the evaluation harness runs
+every trial in a fresh process.
 """
 
 from __future__ import annotations
@@ -34,6 +42,11 @@ COARSE_EDGE_STEP = 0.02
 CLEARANCE = 0.01
 #: within this joint distance (rad) of the start or goal, plain non-penetration suffices
 NEAR_ENDPOINT = 0.25
+#: s: the nominal cost of one of the planner's collision checks (one arm with what it holds, at
+#: CLEARANCE; measured on this 2-core machine, idle), which turns a time limit into a budget
+CHECK_SECONDS = 2e-4
+#: the wall-clock safety net, as a multiple of a budget's nominal time
+WALL_FACTOR = 10.0
 
 
 def _ompl():  # imported lazily: the bindings are heavy and print at interpreter exit
@@ -79,7 +92,8 @@ def _edge_ok(ok, q0: Array, q1: Array, step: float = EDGE_STEP) -> bool:  # noqa
 
 def plan_joint_path(ps: PlanningScene, arm: str, q_start: Array, q_goal: Array, query: Query,
                     timeout: float = 3.0, seed: int = 0, simplify: float = 0.3) -> PlanResult:
-    """A collision-free joint path from q_start to q_goal (both included), or a reason."""
+    """A collision-free joint path from q_start to q_goal (both included), or a reason.
+    ``timeout`` and ``simplify`` are nominal seconds, spent as collision-check budgets."""
     t0 = time.perf_counter()
     STATS.calls += 1
     try:
@@ -100,11 +114,12 @@ def plan_joint_path(ps: PlanningScene, arm: str, q_start: Array, q_goal: Array, 
             STATS.solved += 1
             return PlanResult([q_start, q_goal])
         ob, og, ou = _ompl()
-        # re-seeding per query keeps each query's planner reproducible; OMPL reports every
-        # re-seed after the first as an error ("already started"), which is expected here
+        # only a process's first seeding takes effect (OMPL logs later ones as errors, silenced
+        # here): it fixes the seed sequence that every planner of the process draws from
         ou.setLogLevel(ou.LogLevel.LOG_NONE)
         ou.RNG.setSeed(int(seed) + 1)
         ou.setLogLevel(ou.LogLevel.LOG_ERROR)
+        checks = [0]
         space = ob.RealVectorStateSpace(7)
         bounds = ob.RealVectorBounds(7)
         for i in range(7):
@@ -114,7 +129,15 @@ def plan_joint_path(ps: PlanningScene, arm: str, q_start: Array, q_goal: Array, 
         ss = og.SimpleSetup(space)
 
         def valid(s: object) -> bool:
+            checks[0] += 1
             return ok(np.array([s[i] for i in range(7)]))  # type: ignore[index]
+
+        def stop_after(n: int) -> object:
+            """Terminate after ``n`` more collision checks (or WALL_FACTOR times their
+            nominal time)."""
+            until, wall = checks[0] + n, time.perf_counter() + WALL_FACTOR * n * CHECK_SECONDS
+            return ob.PlannerTerminationCondition(
+                lambda: checks[0] >= until or time.perf_counter() > wall)
 
         ss.setStateValidityChecker(valid)
         si = ss.getSpaceInformation()
@@ -127,18 +150,20 @@ def plan_joint_path(ps: PlanningScene, arm: str, q_start: Array, q_goal: Array, 
         planner.setRange(0.6)
         ss.setPlanner(planner)
         # coarse edges first, then every edge of the result at EDGE_STEP; a coarse path that
-        # fails the fine check is planned again at EDGE_STEP in the time left
+        # fails the fine check is planned again at EDGE_STEP with the budget left
+        budget = int(timeout / CHECK_SECONDS)
         for step in (COARSE_EDGE_STEP, EDGE_STEP):
-            left = timeout - (time.perf_counter() - t0)
+            left = budget - checks[0]
             if left <= 0:
                 break
             si.setStateValidityCheckingResolution(step / space.getMaximumExtent())
             ss.clear()
-            solved = ss.solve(left)
+            solved = ss.solve(stop_after(left))
             if not solved or not ss.haveExactSolutionPath():
                 break
             if simplify > 0:
-                ss.simplifySolution(simplify)
+                ss.getPathSimplifier().simplify(ss.getSolutionPath(),
+                                                stop_after(int(simplify / CHECK_SECONDS)))
             p = ss.getSolutionPath()
             path = [np.array([p.getState(k)[i] for i in range(7)])
                     for k in range(p.getStateCount())]
@@ -147,7 +172,8 @@ def plan_joint_path(ps: PlanningScene, arm: str, q_start: Array, q_goal: Array, 
                                         zip(path[:-1], path[1:], strict=True)):
                 STATS.solved += 1
                 return PlanResult(path)
-        return PlanResult(None, f"no collision-free path found in {timeout:.1f} s")
+        return PlanResult(None, f"no collision-free path found in {budget} collision checks "
+                                f"(nominally {timeout:.1f} s)")
     finally:
         STATS.seconds += time.perf_counter() - t0
 
