@@ -1,7 +1,7 @@
 """Timings of the simulated world: per skill execution, per IK, collision check and
 motion-planning call. Prints figures; asserts nothing.
 
-    .venv/bin/python bench/bench_sim.py [--seeds 3]
+    .venv/bin/python bench/bench_sim.py [--seeds 3] [--queries 30]
 """
 
 from __future__ import annotations
@@ -31,6 +31,8 @@ def _fmt(xs: list[float], unit: float = 1e3, suffix: str = "ms") -> str:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--queries", type=int, default=30,
+                    help="planning queries between random configurations (per-check cost)")
     args = ap.parse_args()
 
     t0 = time.perf_counter()
@@ -77,6 +79,25 @@ def main() -> None:
         res = motion.plan_joint_path(ps, "left", goals[0], goals[1], query, timeout=3.0)
         plans.append(time.perf_counter() - t)
         plan_ok += res.path is not None
+    # the planner's cost per collision check (its budgets are counted in checks,
+    # gfc.sim.motion.CHECK_SECONDS), over queries between random collision-free
+    # configurations, which, unlike the table-top ones, mostly need the planner
+    from gfc.sim.arm import Q_HIGH, Q_LOW
+
+    def random_free() -> np.ndarray:
+        while True:
+            q = rng.uniform(Q_LOW, Q_HIGH)
+            if ps.free({"left": q}, query):
+                return q
+
+    planner_seconds, checks0 = 0.0, motion.STATS.checks
+    for _ in tqdm(range(args.queries), desc="planner checks", leave=False):
+        a, b = random_free(), random_free()
+        c0, t = motion.STATS.checks, time.perf_counter()
+        motion.plan_joint_path(ps, "left", a, b, query, timeout=3.0)
+        if motion.STATS.checks > c0:           # OMPL ran, not the straight edge alone
+            planner_seconds += time.perf_counter() - t
+    planner_checks = motion.STATS.checks - checks0
     w.close()
 
     # skill executions inside the scripted sequences
@@ -101,6 +122,11 @@ def main() -> None:
     print(f"collision check (1 cm clearance):          {_fmt(cc_wide, 1e6, 'us')}")
     print(f"motion planning (OMPL RRT-Connect):        {_fmt(plans)}  "
           f"solved {plan_ok}/{len(plans)}")
+    if planner_checks:
+        per = planner_seconds / planner_checks * 1e6
+        print(f"planner time per collision check:          {per:7.1f} us over "
+              f"{planner_checks} checks (gfc.sim.motion.CHECK_SECONDS: "
+              f"{motion.CHECK_SECONDS * 1e6:.0f} us)")
     for key, xs in sorted(per_skill.items()):
         print(f"skill {key:28s} {_fmt(xs)}  sim steps {statistics.median(steps[key]):.0f}")
     for task, xs in seq.items():

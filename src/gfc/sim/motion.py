@@ -42,9 +42,10 @@ COARSE_EDGE_STEP = 0.02
 CLEARANCE = 0.01
 #: within this joint distance (rad) of the start or goal, plain non-penetration suffices
 NEAR_ENDPOINT = 0.25
-#: s: the nominal cost of one of the planner's collision checks (one arm with what it holds, at
-#: CLEARANCE; measured on this 2-core machine, idle), which turns a time limit into a budget
-CHECK_SECONDS = 2e-4
+#: s: the nominal cost of one of the planner's collision checks, which turns a time limit into
+#: a budget: `bench/bench_sim.py` measured 300 µs per check (OMPL's time included) over 30
+#: queries between random configurations in a Hammer Nail scene, on this 2-core machine idle
+CHECK_SECONDS = 3e-4
 #: the wall-clock safety net, as a multiple of a budget's nominal time
 WALL_FACTOR = 10.0
 
@@ -63,6 +64,7 @@ class PlanStats:
     calls: int = 0
     solved: int = 0
     seconds: float = 0.0
+    checks: int = 0          # the planners' and simplifiers' collision checks
 
 
 STATS = PlanStats()
@@ -130,6 +132,7 @@ def plan_joint_path(ps: PlanningScene, arm: str, q_start: Array, q_goal: Array, 
 
         def valid(s: object) -> bool:
             checks[0] += 1
+            STATS.checks += 1
             return ok(np.array([s[i] for i in range(7)]))  # type: ignore[index]
 
         def stop_after(n: int) -> object:
