@@ -276,9 +276,13 @@ def eval_skills(lib: SkillLibrary, trials: int, seed: int, out_dir: str | Path, 
 
                 from gfc.data.collect import _init_worker  # one thread each, OMPL quiet
 
+                # a fresh process per model: the motion planner's random numbers come from
+                # one sequence per process (gfc.sim.motion), so a model evaluated after others
+                # in one process would execute differently
                 with ProcessPoolExecutor(max_workers=min(workers, len(todo)),
                                          mp_context=get_context("spawn"),
-                                         initializer=_init_worker) as pool:
+                                         initializer=_init_worker,
+                                         max_tasks_per_child=1) as pool:
                     futs = [pool.submit(_evaluate_in_worker, str(lib.root), e.name, trials,
                                         seed, sampler, steps, opts) for e in todo]
                     failed: list[BaseException] = []
