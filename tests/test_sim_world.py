@@ -1,3 +1,4 @@
+import json
 import subprocess
 import sys
 
@@ -242,7 +243,7 @@ def test_a_planned_path_does_not_depend_on_the_machine_speed():
         assert r.returncode == 0, r.stderr[-2000:]
         runs.append(r.stdout.strip().splitlines()[-1])
     assert runs[0] == runs[1]
-    assert len(eval(runs[0])) >= 3   # noqa: S307 - our own printout: a path with a detour
+    assert len(json.loads(runs[0])) >= 3   # a path with a detour, not the straight edge
 
 
 def test_render_shows_a_scene(hammer_world, tmp_path):
