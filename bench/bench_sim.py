@@ -16,6 +16,7 @@ from tqdm import tqdm
 
 from gfc import geometry as gm
 from gfc.sim import motion
+from gfc.sim.arm import Q_HIGH, Q_LOW
 from gfc.sim.scene import make_task_scene
 from gfc.sim.world import World
 from gfc.skills import scripted
@@ -82,8 +83,6 @@ def main() -> None:
     # the planner's cost per collision check (its budgets are counted in checks,
     # gfc.sim.motion.CHECK_SECONDS), over queries between random collision-free
     # configurations, which, unlike the table-top ones, mostly need the planner
-    from gfc.sim.arm import Q_HIGH, Q_LOW
-
     def random_free() -> np.ndarray:
         while True:
             q = rng.uniform(Q_LOW, Q_HIGH)

@@ -220,8 +220,8 @@ def evaluate(cfg: TrialConfig, *, trials: int, seed: int, out: Path, workers: in
             else:
                 # a fresh process per trial: the motion planner's random numbers come from one
                 # sequence per process, so a trial run after others would plan differently
-                # (gfc.sim.motion); so a trial's record depends on its seed alone, not on the
-                # number of workers or on which trials a worker ran before
+                # (gfc.sim.motion). A trial's record then depends on its seed alone, not on
+                # the number of workers or on which trials a worker ran before
                 ctx = mp.get_context("spawn")
                 pool = ctx.Pool(max(1, workers), initializer=_init_worker,
                                 initargs=(cfg.key(),), maxtasksperchild=1)
