@@ -79,6 +79,11 @@ def test_place_failures(cube_world):
     assert Place.execute(w, "left", "cube", "table", dig).status is Status.TYPE1
     far = gm.make((0.85, -0.9, 0.0225))
     assert Place.execute(w, "left", "cube", "table", far).status is Status.TYPE1
+    # on the table where the box stands: the cube may touch the table, nothing else
+    q0 = w.arm_q("left")
+    o = Place.execute(w, "left", "cube", "table", gm.make((0.45, 0.10, 0.0235)))
+    assert o.status is Status.TYPE1 and "cube vs box" in o.reason, o
+    assert np.max(np.abs(w.arm_q("left") - q0)) < 1e-3 and w.held["left"] is not None
     caged = gm.make((0.50, 0.75, 0.0235))
     assert Place.execute(w, "left", "cube", "table", caged).status is Status.TYPE2
     # released over the box wall from above: falls off, does not end in the box
@@ -178,3 +183,30 @@ def test_collision_checks_model_a_holding_hand_closed(cube_world):
     o = Place.execute(w, "left", "cube", "box", gm.make((0.0, 0.02, 0.0235)))
     assert o.ok, o
     assert w.sync_planning().arms["left"].fingers == FINGER_OPEN
+
+
+def test_eval_skills_place_and_move_candidates_by_geometry(cube_world):
+    """eval-skills' Place and Move choice, by geometry alone: a placement on the box or out of
+    reach is not clear, one on free table is; a carry that puts the cube into the table or
+    into the box is not clear, one above them is."""
+    from gfc.data.evaluate import move_clear, place_clear
+
+    w = cube_world
+    assert Pick.execute(w, "left", "cube", CUBE_TOP).ok
+    free = gm.make((0.30, 0.45, 0.0235))
+    assert place_clear(w, "left", "cube", "table", free) == (True, True)
+    assert place_clear(w, "left", "cube", "table", gm.make((0.45, 0.10, 0.0235)))[0] is False
+    assert place_clear(w, "left", "cube", "table", gm.make((0.85, -0.9, 0.0225))) == \
+        (False, False)
+    assert Place.execute(w, "left", "cube", "table", free).ok
+    assert Pick.execute(w, "left", "cube", CUBE_TOP).ok
+    X_BW = gm.inverse(w.X_WB["left"])
+    X_EO = w.held["left"].X_EO
+
+    def carry_to(p):           # the gripper pose in B that puts the cube's frame at p in W
+        return X_BW @ gm.make(p) @ gm.inverse(X_EO)
+
+    assert move_clear(w, "left", carry_to((0.35, 0.35, 0.25))) == (True, True)
+    assert move_clear(w, "left", carry_to((0.35, 0.35, 0.005)))[0] is False   # in the table
+    assert move_clear(w, "left", carry_to((0.45, 0.10, 0.03)))[0] is False    # in the box
+    assert move_clear(w, "left", carry_to((0.45, 0.10, 0.25)))[0] is True     # over it

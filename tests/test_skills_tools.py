@@ -151,3 +151,20 @@ def test_hook_failures():
         assert Push.execute(w, "left", "hook", "cube", np.array([1.3, 0.0, 0.1, 0.0])).status \
             is Status.TYPE1  # unreachable
         assert Pull.execute(w, "right", "hook", "cube", params).status is Status.TYPE1
+
+
+def test_eval_skills_hook_candidates_keep_off_the_object():
+    """eval-skills' Push / Pull choice: a candidate that sets the hook down on the cube is not
+    clear, one with the bar beyond the cube is; the first clear and reached one is taken."""
+    from gfc.data.evaluate import choose_candidate, hook_clear
+
+    with _hook_world() as w:
+        beyond, _ = _hook_params(w, 0.0565, 0.15)
+        on_cube, _ = _hook_params(w, 0.0, 0.15, lateral=0.0)
+        far = np.array([1.3, 0.0, 0.1, 0.0])
+        checks = [hook_clear(w, "left", "hook", "cube", p) for p in (on_cube, far, beyond)]
+        assert checks == [(False, True), (False, False), (True, True)]
+        assert choose_candidate(checks) == 2
+        assert choose_candidate(checks[:2]) == 0
+        assert choose_candidate(checks[1:2]) == 0
+        assert Pull.execute(w, "left", "hook", "cube", on_cube).status is Status.TYPE1

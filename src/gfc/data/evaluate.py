@@ -41,6 +41,9 @@ from gfc.skills.push_pull import Pull, Push
 from gfc.skills.regrasp import ReGrasp
 
 REGRASP_CANDIDATES = 16
+#: candidates sampled per Place, Move, Push and Pull trial; the first clear by geometry is
+#: executed (:func:`choose_candidate`)
+CANDIDATES = 8
 EVAL_SEED_OFFSET = 1_000_003
 
 
@@ -118,6 +121,106 @@ def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndar
     return (in_map or reach or clear or [0])[0]
 
 
+def _energy_zero(energy: Any, *poses: Array) -> bool:
+    """Whether a planner's spatial energy is met exactly (zero) at these poses."""
+    import torch
+
+    v = torch.as_tensor(np.concatenate([gm.pose_to_vec9(X) for X in poses]),
+                        dtype=torch.float64)[None]
+    return float(energy.energy(v)[0]) == 0.0
+
+
+def _boxes_overlap(a: tuple[Array, Array], b: tuple[Array, Array]) -> bool:
+    return bool(np.all(a[0] < b[1]) and np.all(b[0] < a[1]))
+
+
+def place_clear(world: Any, arm: str, obj: str, target: str, X_TO: Array) -> tuple[bool, bool]:
+    """(clear, reached) of one Place candidate, by geometry alone, as the planner's factors
+    judge a placement on the table: its footprint PLACE_CLEARANCE from every other object's
+    and from both arms' bases, on the table's top, the open gripper clear of the table at the
+    release; into a box: the hand clear of the box's walls. ``reached``: the gripper's wrist
+    within the arm's reach at the release (the planner's WithinReach)."""
+    from gfc.skills.place import gripper_clears_table, gripper_clears_walls, target_frame
+    from gfc.tasks.compile import (
+        BASE_FOOTPRINT,
+        PLACE_CLEARANCE,
+        FootprintsApart,
+        footprint,
+        footprint_in_W,
+        footprints_apart,
+        on_table_top,
+        wrist_within_reach,
+    )
+
+    held = world.held[arm]
+    X_WO = target_frame(world, target) @ X_TO
+    X_WE = X_WO @ gm.inverse(held.X_EO)
+    reached = wrist_within_reach(gm.inverse(world.X_WB[arm]) @ X_WE)
+    kind = world.kinds[obj]
+    if target != "table":
+        return reached and gripper_clears_walls(X_WE, world.kinds[target],
+                                                world.object_pose(target)), reached
+    if not (gripper_clears_table(X_WE) and _energy_zero(on_table_top(kind), X_WO)):
+        return False, reached
+    for other, k in world.kinds.items():
+        if other != obj and not _energy_zero(footprints_apart(kind, k, PLACE_CLEARANCE), X_WO,
+                                             world.object_pose(other)):
+            return False, reached
+    ca, ha = footprint(kind)
+    for X_WB in world.X_WB.values():
+        cb, hb = footprint_in_W(X_WB, *BASE_FOOTPRINT)
+        if not _energy_zero(FootprintsApart(ca, ha, cb, hb, PLACE_CLEARANCE), X_WO, np.eye(4)):
+            return False, reached
+    return reached, reached
+
+
+def move_clear(world: Any, arm: str, X_BE: Array) -> tuple[bool, bool]:
+    """(clear, reached) of one Move candidate, by geometry alone: the held object's bounds
+    above the table's top and apart from every other object's; ``reached``: the wrist within
+    the arm's reach (the planner's WithinReach)."""
+    from gfc.sim import predicates as pr
+    from gfc.tasks.compile import wrist_within_reach
+
+    reached = wrist_within_reach(X_BE)
+    held = world.held[arm]
+    if held is None:
+        return reached, reached
+    X_WO = world.X_WB[arm] @ X_BE @ held.X_EO
+    box = pr.world_aabb(world.kinds[held.obj], X_WO)
+    if box[0][2] < 0.0:
+        return False, reached
+    for other, k in world.kinds.items():
+        if other != held.obj and _boxes_overlap(box, pr.world_aabb(k, world.object_pose(other))):
+            return False, reached
+    return reached, reached
+
+
+def hook_clear(world: Any, arm: str, tool: str, obj: str, params: Array) -> tuple[bool, bool]:
+    """(clear, reached) of one Push / Pull candidate, by geometry alone: the tool set down at
+    the parameters (:func:`gfc.skills.push_pull.hook_down_pose`) keeps its parts (oriented
+    boxes) off the object's; ``reached``: the gripper's wrist within reach there."""
+    from gfc.compose.spatial import part_boxes_O
+    from gfc.sim.objects import KINDS
+    from gfc.skills.push_pull import hook_down_pose
+    from gfc.tasks.compile import wrist_within_reach
+
+    X_WT = hook_down_pose(world, arm, tool, params)
+    X_WE = X_WT @ gm.inverse(world.held[arm].X_EO)
+    reached = wrist_within_reach(gm.inverse(world.X_WB[arm]) @ X_WE)
+    X_WO = world.object_pose(obj)
+    meets = any(gm.boxes_overlap(X_WT @ np.asarray(Xa), ha, X_WO @ np.asarray(Xb), hb, 0.0)
+                for Xa, ha in part_boxes_O(KINDS[world.kinds[tool]])
+                for Xb, hb in part_boxes_O(KINDS[world.kinds[obj]]))
+    return reached and not meets, reached
+
+
+def choose_candidate(checks: list[tuple[bool, bool]]) -> int:
+    """The first candidate that is clear and reached; failing that the first reached one,
+    the first."""
+    return next((i for i, (c, r) in enumerate(checks) if c and r),
+                next((i for i, (_, r) in enumerate(checks) if r), 0))
+
+
 def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: int, *,
                    sampler: str = "sde", steps: int = 50,
                    options: dict[str, Any] | None = None, bar: tqdm | None = None) -> ModelResult:
@@ -173,7 +276,8 @@ def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: in
                     observed[nm] = obj_B(w, arm, key.tool or "hook")
                 elif role == "target":
                     observed[nm] = target_B(w, arm, key.target or "table")
-            n = REGRASP_CANDIDATES if key.skill == "regrasp" else 1
+            n = {"regrasp": REGRASP_CANDIDATES, "place": CANDIDATES,
+                 "move": CANDIDATES, "push": CANDIDATES, "pull": CANDIDATES}.get(key.skill, 1)
             t0 = time.perf_counter()
             smp = condition_and_sample(model, entry, observed, n, sampler=sampler, steps=steps,
                                        seed=int(base + t), options=options or {})
@@ -183,6 +287,14 @@ def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: in
             if key.skill == "regrasp":
                 pick_i = choose_regrasp(w.X_WB[arm], w.object_pose(obj),
                                         w.ee_pose(w.other(arm)), a)
+            elif key.skill == "place":
+                pick_i = choose_candidate([place_clear(w, arm, obj, key.target or "table",
+                                                       gm.vec9_to_pose(v)) for v in a])
+            elif key.skill == "move":
+                pick_i = choose_candidate([move_clear(w, arm, gm.vec9_to_pose(v)) for v in a])
+            elif key.skill in ("push", "pull"):
+                pick_i = choose_candidate([hook_clear(w, arm, key.tool or "hook", obj, v)
+                                           for v in a])
             act = a[pick_i]
             if key.skill == "pick":
                 o = Pick.execute(w, arm, obj, gm.vec9_to_pose(act))

@@ -123,7 +123,7 @@ class Place(Skill):
             if lo[2] < -SUPPORT_PENETRATION:
                 raise fail1(f"placement digs {-lo[2] * 100:.1f} cm into the {target}")
             X_WE = X_WO @ gm.inverse(held.X_EO)
-            q_place = solve_target(world, arm, X_WE, world.query((arm,), (target, obj)),
+            q_place = solve_target(world, arm, X_WE, world.query((arm,), ((target, obj),)),
                                    "place")
             query = world.query((arm,))
             reach_standoff(world, arm, X_WE, PRE_PLACE, raised, query, "pre-place",

@@ -32,6 +32,18 @@ HOVER = 0.08
 CLEARANCE = 0.004  # hook bottom above the table while sliding (m)
 
 
+def hook_down_pose(world: World, arm: str, tool: str, params: Array) -> Array:
+    """X_WO of the held tool set down at the parameters (x, y, r, θ): at (x, y) in the arm's
+    base frame, its yaw θ, its in-hand roll and pitch kept, CLEARANCE above the table."""
+    x, y, _, theta = (float(v) for v in np.asarray(params, dtype=float).reshape(4))
+    X_WO_now = world.object_pose(tool)
+    R_flat = gm.rot_z(theta - gm.yaw_of(X_WO_now)) @ X_WO_now[:3, :3]
+    X_WO = world.X_WB[arm] @ gm.make((x, y, 0.0), R_flat)
+    lo, _ = pr.world_aabb(world.kinds[tool], X_WO)
+    X_WO[2, 3] += -lo[2] + CLEARANCE
+    return X_WO
+
+
 class _HookSkill(Skill):
     direction: ClassVar[float] = 1.0
 
@@ -40,26 +52,19 @@ class _HookSkill(Skill):
         name = cls.spec.name
 
         def body() -> str:
-            x, y, r, theta = (float(v) for v in np.asarray(params, dtype=float).reshape(4))
+            x, y, r, _ = (float(v) for v in np.asarray(params, dtype=float).reshape(4))
             h = world.held[arm]
             if h is None or h.obj != tool:
                 raise fail1(f"{arm} arm does not hold the {tool}")
             if not 0.0 < r <= 0.4 or np.hypot(x, y) < 0.1:
                 raise fail1(f"{name} parameters out of range (r={r:.2f})")
-            kind = world.kinds[tool]
-            # the hook lies flat: keep its in-hand roll/pitch, set its yaw to theta
-            X_WO_now = world.object_pose(tool)
-            R_flat = gm.rot_z(theta - gm.yaw_of(X_WO_now)) @ X_WO_now[:3, :3]
-            X_BO = gm.make((x, y, 0.0), R_flat)
-            X_WO = world.X_WB[arm] @ X_BO
-            lo, _ = pr.world_aabb(kind, X_WO)
-            X_WO[2, 3] += -lo[2] + CLEARANCE
-            X_WE = X_WO @ gm.inverse(h.X_EO)
+            X_WE = hook_down_pose(world, arm, tool, params) @ gm.inverse(h.X_EO)
             u = np.array([x, y, 0.0]) / np.hypot(x, y)
             u_W = world.X_WB[arm][:3, :3] @ u * cls.direction
             X_WE_end = gm.make((r * u_W).tolist()) @ X_WE
             query = world.query((arm,))
-            q_down = solve_target(world, arm, X_WE, world.query((arm,), ("table",)), "hook")
+            q_down = solve_target(world, arm, X_WE, world.query((arm,), ((tool, "table"),)),
+                                  "hook")
             q_hover = solve_target(world, arm, raised(X_WE, HOVER), query, "hook hover",
                                    q_seed=q_down)
             if world.ik(arm, X_WE_end, None, q_seed=q_down) is None:
