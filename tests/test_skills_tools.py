@@ -168,3 +168,23 @@ def test_eval_skills_hook_candidates_keep_off_the_object():
         assert choose_candidate(checks[:2]) == 0
         assert choose_candidate(checks[1:2]) == 0
         assert Pull.execute(w, "left", "hook", "cube", on_cube).status is Status.TYPE1
+
+
+def test_a_nail_turned_about_its_shaft_is_still_held():
+    """The grip check counts a turn of the nail about its own axis as no slip (its tip and top
+    lie on that axis), a tilt of the axis as one; the hook's turn about its z is a slip."""
+    with _strike_world() as w:
+        side = gm.make((0.0, 0.0, 0.0), gm.rot_y(np.pi / 2))   # from the side, on the shaft
+        o = Pick.execute(w, "left", "nail", side)
+        assert o.ok, o
+        h = w.held["left"]
+        X_EO = h.X_EO
+        assert w.grip_check("left") == ""
+        h.X_EO = X_EO @ gm.make((0, 0, 0), gm.rot_z(0.6))       # as if grasped turned 0.6 rad
+        assert w.grip_check("left") == ""
+        h.X_EO = X_EO @ gm.make((0, 0, 0), gm.rot_x(0.3))       # the axis tilted 0.3 rad
+        assert "slipped" in w.grip_check("left") and "rad of its axis" in w.grip_check("left")
+    with _hook_world() as w:                                    # the hook has no such axis
+        h = w.held["left"]
+        h.X_EO = h.X_EO @ gm.make((0, 0, 0), gm.rot_z(0.6))
+        assert "slipped" in w.grip_check("left") and "axis" not in w.grip_check("left")

@@ -53,6 +53,13 @@ class ObjectKind:
     #: the fraction of the joint speed limits an arm carrying this object moves at; None: the
     #: world's ``HOLDING_VEL_FRACTION``
     carry_speed: float | None = None
+    #: a direction in O, through the centre of mass, about which a turn of the object changes
+    #: nothing a skill or predicate reads (the nail: its tip and top lie on its shaft's axis).
+    #: The grip check measures how far the object turned in the fingers by this axis's tilt,
+    #: not by the whole rotation: of four Hammer Nail nails that "slipped" on the carry to the
+    #: brick (turned 0.27-0.44 rad), one had turned about its shaft alone (its axis 0.016 rad
+    #: off, of 0.33) and one mostly (0.20 of 0.39); the other two had tilted 0.26 and 0.36
+    symmetry_axis: tuple[float, float, float] | None = None
     #: named points (design frame) and directions (unit vectors in O)
     points: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     dirs: dict[str, tuple[float, float, float]] = field(default_factory=dict)
@@ -195,7 +202,8 @@ def _kinds() -> dict[str, ObjectKind]:
     k["nail"] = ObjectKind("nail", (
         Part("box", (0.02, 0.02, 0.12), (0, 0, 0.06), 0.05, name="shaft"),
         Part("box", (0.04, 0.04, 0.012), (0, 0, 0.126), 0.02, name="head"),
-    ), (0.7, 0.7, 0.75, 1), points={"tip": (0, 0, 0.0), "top": (0, 0, 0.132)})
+    ), (0.7, 0.7, 0.75, 1), points={"tip": (0, 0, 0.0), "top": (0, 0, 0.132)},
+        symmetry_axis=(0.0, 0.0, 1.0))
     k["brick"] = ObjectKind("brick", (Part("box", (0.2, 0.1, 0.06), (0, 0, 0.03), 2.0),),
                             (0.7, 0.25, 0.15, 1), points={"top": (0, 0, 0.06)})
     k["hammer_box"] = ObjectKind("hammer_box", tuple(_open_box(*HAMMER_BOX_INNER, BOX_HEIGHT)),

@@ -345,8 +345,13 @@ class World:
             return ""
         X_EO = gm.inverse(self.ee_pose(arm)) @ self.object_pose(h.obj)
         dp, dr = gm.pose_distance(X_EO, h.X_EO)
+        axis = KINDS[self.kinds[h.obj]].symmetry_axis
+        if axis is not None:   # a turn about the axis is no slip: only the axis's tilt counts
+            a = np.asarray(axis, dtype=float)
+            dr = float(np.arccos(np.clip((X_EO[:3, :3] @ a) @ (h.X_EO[:3, :3] @ a), -1.0, 1.0)))
         if dp > tol_pos or dr > tol_rot:
-            return f"{h.obj} slipped in the {arm} gripper ({dp * 100:.1f} cm, {dr:.2f} rad)"
+            tilt = " of its axis" if axis is not None else ""
+            return f"{h.obj} slipped in the {arm} gripper ({dp * 100:.1f} cm, {dr:.2f} rad{tilt})"
         left, right = self.finger_contacts(arm, h.obj)
         if not (left and right):
             return f"{h.obj} lost contact with the {arm} fingers"
