@@ -130,7 +130,9 @@ def _energy_zero(energy: Any, *poses: Array) -> bool:
     return float(energy.energy(v)[0]) == 0.0
 
 
-def _boxes_overlap(a: tuple[Array, Array], b: tuple[Array, Array]) -> bool:
+def _bounds_overlap(a: tuple[Array, Array], b: tuple[Array, Array]) -> bool:
+    """Whether two axis-aligned bounds (lo, hi) in W overlap (oriented boxes:
+    :func:`gfc.geometry.boxes_overlap`)."""
     return bool(np.all(a[0] < b[1]) and np.all(b[0] < a[1]))
 
 
@@ -190,7 +192,7 @@ def move_clear(world: Any, arm: str, X_BE: Array) -> tuple[bool, bool]:
     if box[0][2] < 0.0:
         return False, reached
     for other, k in world.kinds.items():
-        if other != held.obj and _boxes_overlap(box, pr.world_aabb(k, world.object_pose(other))):
+        if other != held.obj and _bounds_overlap(box, pr.world_aabb(k, world.object_pose(other))):
             return False, reached
     return reached, reached
 
