@@ -121,15 +121,6 @@ def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndar
     return (in_map or reach or clear or [0])[0]
 
 
-def _energy_zero(energy: Any, *poses: Array) -> bool:
-    """Whether a planner's spatial energy is met exactly (zero) at these poses."""
-    import torch
-
-    v = torch.as_tensor(np.concatenate([gm.pose_to_vec9(X) for X in poses]),
-                        dtype=torch.float64)[None]
-    return float(energy.energy(v)[0]) == 0.0
-
-
 def _bounds_overlap(a: tuple[Array, Array], b: tuple[Array, Array]) -> bool:
     """Whether two axis-aligned bounds (lo, hi) in W overlap (oriented boxes:
     :func:`gfc.geometry.boxes_overlap`)."""
@@ -147,6 +138,7 @@ def place_clear(world: Any, arm: str, obj: str, target: str, X_TO: Array) -> tup
         BASE_FOOTPRINT,
         PLACE_CLEARANCE,
         FootprintsApart,
+        energy_met,
         footprint,
         footprint_in_W,
         footprints_apart,
@@ -162,16 +154,16 @@ def place_clear(world: Any, arm: str, obj: str, target: str, X_TO: Array) -> tup
     if target != "table":
         return reached and gripper_clears_walls(X_WE, world.kinds[target],
                                                 world.object_pose(target)), reached
-    if not (gripper_clears_table(X_WE) and _energy_zero(on_table_top(kind), X_WO)):
+    if not (gripper_clears_table(X_WE) and energy_met(on_table_top(kind), X_WO)):
         return False, reached
     for other, k in world.kinds.items():
-        if other != obj and not _energy_zero(footprints_apart(kind, k, PLACE_CLEARANCE), X_WO,
+        if other != obj and not energy_met(footprints_apart(kind, k, PLACE_CLEARANCE), X_WO,
                                              world.object_pose(other)):
             return False, reached
     ca, ha = footprint(kind)
     for X_WB in world.X_WB.values():
         cb, hb = footprint_in_W(X_WB, *BASE_FOOTPRINT)
-        if not _energy_zero(FootprintsApart(ca, ha, cb, hb, PLACE_CLEARANCE), X_WO, np.eye(4)):
+        if not energy_met(FootprintsApart(ca, ha, cb, hb, PLACE_CLEARANCE), X_WO, np.eye(4)):
             return False, reached
     return reached, reached
 

@@ -132,13 +132,19 @@ COLUMN_TOP = 0.40
 COLUMN_RADIUS = 0.20
 
 
+def energy_met(energy: Any, *poses: np.ndarray) -> bool:
+    """Whether a spatial energy is met exactly (zero) at these poses, one per node."""
+    import torch
+
+    v = torch.as_tensor(np.concatenate([gm.pose_to_vec9(X) for X in poses]),
+                        dtype=torch.float64)[None]
+    return float(energy.energy(v)[0]) == 0.0
+
+
 def wrist_within_reach(X_BE: np.ndarray) -> bool:
     """Whether a gripper pose in its arm's base frame keeps the wrist between REACH_INNER and
     REACH of the shoulder: the planner's WithinReach factor, met exactly, on one pose."""
-    import torch
-
-    v = torch.as_tensor(gm.pose_to_vec9(X_BE), dtype=torch.float64)[None]
-    return float(WithinReach(SHOULDER_B, REACH, WRIST_E, REACH_INNER).energy(v)[0]) == 0.0
+    return energy_met(WithinReach(SHOULDER_B, REACH, WRIST_E, REACH_INNER), X_BE)
 
 
 POUR_HEIGHT = 0.13        # m from the target mug's opening up to the source's, at Pour
