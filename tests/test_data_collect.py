@@ -227,3 +227,47 @@ def test_nail_shaft_grasps_from_every_side_below_the_head():
     G = np.stack([propose_grasp("nail", rng) for _ in range(300)])
     side = np.abs(G[:, 2, 2]) < 0.75
     assert side.mean() > 0.5 and (G[side, 2, 3] < top - 0.03).mean() > 0.8
+
+
+def test_held_grasp_domains_pot_by_its_rim_nail_handed_over_by_its_tip_end():
+    """The grasp a scene's object is held by before a skill acts on it (HELD_GRASP_DOMAIN):
+    Move and Place hold the pot by its rim, never a handle (Pick's proposals do take the
+    handles); a nail to be handed over is held at the tip end of its shaft, never its head or
+    the rest of the shaft; other skills' and kinds' samplers are the Pick proposal's."""
+    import copy
+
+    from gfc.data.episodes import _Chunk, propose_grasp
+    from gfc.data.models import ModelKey
+    from gfc.sim.objects import KINDS
+
+    handle_r = KINDS["pot"].point_O("handle+y")[1]          # the handles, 13 cm out
+    k = KINDS["nail"]
+    shaft = next(p for p in k.parts if p.name == "shaft")
+    lo = k.part_pose_O(shaft)[2, 3] - (shaft.size[2] / 2 - 0.012)   # the usable shaft's low end
+    span = 2 * (shaft.size[2] / 2 - 0.012)
+    rng = np.random.default_rng(0)
+    pick_pot = np.stack([propose_grasp("pot", rng) for _ in range(200)])
+    assert (np.linalg.norm(pick_pot[:, :2, 3], axis=1) > handle_r - 0.04).mean() > 0.2
+    for key, n in ((ModelKey("place", "pot", "table"), 200), (ModelKey("move", "pot"), 50),
+                   (ModelKey("regrasp", "nail"), 200), (ModelKey("regrasp", "cube"), 1)):
+        c = _Chunk(key, 0, 0)
+        try:
+            draw = c._grasp_sampler(key.obj)
+            G = np.stack([draw() for _ in range(n)])
+        finally:
+            c.world.close()
+        if key.obj == "pot":
+            r = np.linalg.norm(G[:, :2, 3], axis=1)
+            assert r.max() < handle_r - 0.03 and r.min() > 0.06, (key, r.min(), r.max())
+        elif key.obj == "nail":
+            z = G[:, 2, 3]
+            assert z.min() >= lo - 1e-9 and z.max() <= lo + 0.3 * span + 1e-9
+            assert np.linalg.norm(G[:, :2, 3], axis=1).max() < 0.01   # at the shaft
+    # the default is Pick's proposal, draw for draw
+    c = _Chunk(ModelKey("place", "nail", "table"), 0, 0)
+    try:
+        twin = copy.deepcopy(c.rng)
+        a = c._grasp_sampler("nail")()
+    finally:
+        c.world.close()
+    assert np.allclose(a, propose_grasp("nail", twin))

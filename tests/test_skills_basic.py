@@ -210,3 +210,41 @@ def test_eval_skills_place_and_move_candidates_by_geometry(cube_world):
     assert move_clear(w, "left", carry_to((0.35, 0.35, 0.005)))[0] is False   # in the table
     assert move_clear(w, "left", carry_to((0.45, 0.10, 0.03)))[0] is False    # in the box
     assert move_clear(w, "left", carry_to((0.45, 0.10, 0.25)))[0] is True     # over it
+
+
+def test_place_sets_the_object_down_as_it_sits_in_the_fingers_now(cube_world):
+    # the grasp recorded at the pick is 0.2 rad off the cube's pose in the fingers now (as a
+    # grasp that turned on a carry, within the grip check's tolerance): the cube still lands
+    # at the commanded yaw, not 0.2 rad off it
+    from gfc.sim.world import Held
+
+    w = cube_world
+    assert Pick.execute(w, "left", "cube", CUBE_TOP).ok
+    h = w.held["left"]
+    w.held["left"] = Held(h.obj, gm.make((0.0, 0.0, 0.0), gm.rot_z(0.2)) @ h.X_EO)
+    yaw = 0.3
+    o = Place.execute(w, "left", "cube", "table", gm.make((0.35, 0.35, 0.0235), gm.rot_z(yaw)))
+    assert o.ok, o
+    d = (gm.yaw_of(w.object_pose("cube")) - yaw + np.pi / 4) % (np.pi / 2) - np.pi / 4
+    assert abs(d) < 0.05, d
+
+
+def test_eval_skills_pick_candidates_by_geometry(cube_world):
+    """eval-skills' Pick choice, by the planner's Pick factors alone: a grasp from above is
+    clear and reached; one with its fingers beside the cube (nothing between them), one from
+    below (the hand in the table) are not clear; the caged cube is out of the right arm's
+    reach; a cube in the box grasped with the open fingers in the box's walls is not clear."""
+    from gfc.data.evaluate import pick_clear
+
+    w = cube_world
+    assert pick_clear(w, "left", "cube", CUBE_TOP) == (True, True)
+    assert pick_clear(w, "left", "cube", top_grasp(0.0, np.pi / 2, x=0.0, y=0.06))[0] is False
+    below = gm.make((0.0, 0.0, 0.0), gm.rot_x(np.pi)) @ CUBE_TOP
+    assert pick_clear(w, "left", "cube", below)[0] is False
+    assert pick_clear(w, "right", "caged", CUBE_TOP)[1] is False
+    assert Pick.execute(w, "left", "cube", CUBE_TOP).ok
+    assert Place.execute(w, "left", "cube", "box", gm.make((0.0, 0.0, 0.0235))).ok
+    # in the box (14 cm inside): the open fingers across the box reach its walls, along
+    # its diagonal they do not
+    assert pick_clear(w, "left", "cube", CUBE_TOP)[0] is False
+    assert pick_clear(w, "left", "cube", top_grasp(0.0, np.pi / 4)) == (True, True)

@@ -312,6 +312,20 @@ SOLID_KINDS = ("cube", "hammer", "nail", "lid", "hook")
 #: 60% and 52-56%)
 PART_WEIGHT = {("pot", "handle"): 6.0, ("mug_pink", "handle"): 60.0,
                ("mug_green", "handle"): 60.0, ("nail", "shaft"): 20.0}
+#: how a scene's object is held before a skill that acts on it held (Move, Place: one hand;
+#: ReGrasp: the giver), by (skill, kind): keyword limits of propose_grasp. The pot in one hand
+#: by the rim, not a handle: across a handle the fingers close along the axis the pot's weight
+#: turns it about (13 cm out), and in eval-skills (place_pot_table, 30 trials) 10 of 19
+#: handle grasps turned 0.17-0.36 rad in the fingers on the carry, 0 of 10 rim grasps did. A
+#: nail handed over is held by its shaft's tip end (the third of it nearest the tip), leaving
+#: room for a second hand: in 9 regrasp_nail scenes, a giver holding the shaft 1-4 cm from
+#: the centre of mass left 0-6 of 256 receiving proposals clear of its hand (the open
+#: grippers' boxes), one 4.4 cm towards the tip 29 and two at the head 63 and 69.
+HELD_GRASP_DOMAIN: dict[tuple[str, str], dict[str, Any]] = {
+    ("move", "pot"): {"skip_parts": ("handle",)},
+    ("place", "pot"): {"skip_parts": ("handle",)},
+    ("regrasp", "nail"): {"skip_parts": ("head",), "bar_span": (0.0, 0.3)},
+}
 #: a part no wider than this across both horizontal sides and taller than wide is a vertical
 #: bar (a mug's handle): grasped from outside, fingers closing across it
 BAR_WIDTH = 0.02
@@ -331,14 +345,16 @@ def is_bar(part: Any) -> bool:
         part.size[2] > max(part.size[:2])
 
 
-def propose_bar_grasp(kind: str, part: Any, rng: np.random.Generator) -> Array:
+def propose_bar_grasp(kind: str, part: Any, rng: np.random.Generator,
+                      span: tuple[float, float] = (0.0, 1.0)) -> Array:
     """X_OG on a vertical bar: the gripper comes from outside the object (along the horizontal
     direction from the object's axis to the bar), level or pitched down by up to 45°, fingers
     closing across the bar, the grasp frame 2-8 mm outside the bar's centre (the fingertips
     reach 1.1 cm past it, and a mug's wall is 1.1 cm behind its handle), anywhere along it.
     Away from the rim, so that the opening stays free, and firm when the object is tilted.
     A bar on the object's own axis (a nail's shaft) is approached from a random side: held
-    there, below its head, the nail leaves its top free for a hammer to strike."""
+    there, below its head, the nail leaves its top free for a hammer to strike. ``span``: the
+    stretch of the bar's usable length grasped, as fractions from its low end (its -z)."""
     k = KINDS[kind]
     X_OP = k.part_pose_O(part)
     c = X_OP[:3, 3]
@@ -350,7 +366,7 @@ def propose_bar_grasp(kind: str, part: Any, rng: np.random.Generator) -> Array:
         u = c[:2] / float(np.linalg.norm(c[:2]))                    # outward, horizontal
     half = max(part.size[2] / 2 - 0.012, 0.0)
     p = c + np.array([u[0], u[1], 0.0]) * rng.uniform(0.002, 0.008)
-    p[2] += rng.uniform(-half, half)
+    p[2] += rng.uniform(-half + 2 * half * span[0], -half + 2 * half * span[1])
     a = -np.array([u[0], u[1], 0.0])                                # approach: inward
     y = np.array([-u[1], u[0], 0.0])                                # fingers: across the bar
     R = np.column_stack([np.cross(y, a), y, a])
@@ -360,7 +376,9 @@ def propose_bar_grasp(kind: str, part: Any, rng: np.random.Generator) -> Array:
     return gm.make(p, R)
 
 
-def propose_grasp(kind: str, rng: np.random.Generator, *, sides: bool = False) -> Array:
+def propose_grasp(kind: str, rng: np.random.Generator, *, sides: bool = False,
+                  skip_parts: tuple[str, ...] = (),
+                  bar_span: tuple[float, float] = (0.0, 1.0)) -> Array:
     """X_OG around the object: a top-down grasp across a graspable part, anywhere along it.
 
     A part is graspable if one horizontal side fits between the fingers; parts are chosen by
@@ -372,16 +390,20 @@ def propose_grasp(kind: str, rng: np.random.Generator, *, sides: bool = False) -
     and for SOLID_KINDS the grasp rolled about the part's long axis, to approach from below or
     from either side. A share
     ``BROAD_PICK`` comes from Pick.propose instead (top-down or sideways, anywhere).
+    ``skip_parts`` (part names, their +-xyz suffix dropped): parts not to grasp, and no broad
+    share; ``bar_span``: where along a bar's usable length it is grasped, as fractions from
+    its low end (see HELD_GRASP_DOMAIN).
     """
     k = KINDS[kind]
-    parts = [p for p in k.parts if p.shape == "box" and min(p.size[:2]) <= MAX_GRASP_WIDTH]
-    if not parts or rng.random() < BROAD_PICK:
+    parts = [p for p in k.parts if p.shape == "box" and min(p.size[:2]) <= MAX_GRASP_WIDTH
+             and p.name.rstrip("+-xyz") not in skip_parts]
+    if not parts or (not skip_parts and rng.random() < BROAD_PICK):
         return Pick.propose(kind, rng)
     w = np.array([max(p.size[:2]) * PART_WEIGHT.get((kind, p.name.rstrip("+-xyz")), 1.0)
                   for p in parts])
     part = parts[int(rng.choice(len(parts), p=w / w.sum()))]
     if is_bar(part):
-        return propose_bar_grasp(kind, part, rng)
+        return propose_bar_grasp(kind, part, rng, span=bar_span)
     X_OP = k.part_pose_O(part)
     sx, sy, sz = part.size
     axes = [i for i in (0, 1) if part.size[i] <= MAX_GRASP_WIDTH]
@@ -555,7 +577,10 @@ class _Chunk:
                                         "effect_ee": ee_B(w, arm)}, self.measured_grasp(arm))
 
     def _grasp_sampler(self, kind: str) -> Callable[[], Array]:
-        return lambda: propose_grasp(kind, self.rng)
+        """The grasp a scene's object is picked up by before the skill under collection (or
+        evaluation) acts on it held: the Pick proposal, within HELD_GRASP_DOMAIN's limits."""
+        dom = HELD_GRASP_DOMAIN.get((self.key.skill, kind), {})
+        return lambda: propose_grasp(kind, self.rng, **dom)
 
     def run_move(self, attempts: int) -> None:
         w, key, obj = self.world, self.key, self.key.obj

@@ -41,8 +41,8 @@ from gfc.skills.push_pull import Pull, Push
 from gfc.skills.regrasp import ReGrasp
 
 REGRASP_CANDIDATES = 16
-#: candidates sampled per Place, Move, Push and Pull trial; the first clear by geometry is
-#: executed (:func:`choose_candidate`)
+#: candidates sampled per Pick, Place, Move, Push and Pull trial; the first clear by geometry
+#: is executed (:func:`choose_candidate`)
 CANDIDATES = 8
 EVAL_SEED_OFFSET = 1_000_003
 
@@ -121,6 +121,60 @@ def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndar
     return (in_map or reach or clear or [0])[0]
 
 
+def in_reach(X_WB: Array, *X_WE: Array) -> bool:
+    """Whether the arm reaches each of these gripper poses: the wrist within reach (the
+    planner's WithinReach, :func:`gfc.tasks.compile.wrist_within_reach`) and the pose in
+    the arm's reachability map (:mod:`gfc.sim.reach`, which the planner does not use)."""
+    from gfc.sim.reach import reachable_BE
+    from gfc.tasks.compile import wrist_within_reach
+
+    X_BE = gm.inverse(X_WB) @ np.stack(X_WE)
+    return all(wrist_within_reach(X) for X in X_BE) and bool(np.all(reachable_BE(X_BE)))
+
+
+def pick_clear(world: Any, arm: str, obj: str, X_OG: Array) -> tuple[bool, bool]:
+    """(clear, reached) of one Pick candidate, by geometry alone, as the planner's Pick
+    factors judge it (:meth:`gfc.tasks.compile._Builder.skill_constraints`): the open gripper
+    clear of the object's own parts with a part between its fingers (``grasp_clear``), above
+    the table top by PICK_ABOVE_MARGIN, clear of the walls of the box it lies in and of the
+    boxes near it, the wrist at the grasp and
+    the pre-grasp clear of the arm's base column; ``reached``: the grasp and the pre-grasp in
+    reach (:func:`in_reach`)."""
+    from gfc.compose.spatial import GraspClearOfColumn, GripperAbove
+    from gfc.sim.scene import ObjectSpec
+    from gfc.skills.motion import APPROACH, backed_off
+    from gfc.skills.regrasp import GRIPPER_BOXES_E
+    from gfc.tasks.compile import (
+        COLUMN_RADIUS,
+        COLUMN_TOP,
+        PICK_ABOVE_MARGIN,
+        WRIST_E,
+        box_holding,
+        boxes_near,
+        energy_met,
+        grasp_clear,
+        grasp_clear_of_walls,
+    )
+
+    kind = world.kinds[obj]
+    X_WO = world.object_pose(obj)
+    X_WE = X_WO @ np.asarray(X_OG, dtype=float)
+    reached = in_reach(world.X_WB[arm], X_WE, backed_off(X_WE, APPROACH))
+    if not (energy_met(grasp_clear(kind), X_OG)
+            and energy_met(GripperAbove(GRIPPER_BOXES_E, 0.0, PICK_ABOVE_MARGIN), X_WO, X_OG)):
+        return False, reached
+    axis = world.X_WB[arm][:2, 3]
+    for point in (WRIST_E, (0.0, 0.0, WRIST_E[2] - APPROACH)):
+        if not energy_met(GraspClearOfColumn(axis, COLUMN_TOP, COLUMN_RADIUS, point), X_WO, X_OG):
+            return False, reached
+    scene = [ObjectSpec(o, k, world.object_pose(o)) for o, k in world.kinds.items() if o != obj]
+    box = box_holding(scene, kind, X_WO)
+    for b in ([box] if box is not None else []) + boxes_near(scene, X_WO, exclude=box):
+        if not energy_met(grasp_clear_of_walls(X_WO, b), X_OG):
+            return False, reached
+    return reached, reached
+
+
 def _bounds_overlap(a: tuple[Array, Array], b: tuple[Array, Array]) -> bool:
     """Whether two axis-aligned bounds (lo, hi) in W overlap (oriented boxes:
     :func:`gfc.geometry.boxes_overlap`)."""
@@ -131,9 +185,15 @@ def place_clear(world: Any, arm: str, obj: str, target: str, X_TO: Array) -> tup
     """(clear, reached) of one Place candidate, by geometry alone, as the planner's factors
     judge a placement on the table: its footprint PLACE_CLEARANCE from every other object's
     and from both arms' bases, on the table's top, the open gripper clear of the table at the
-    release; into a box: the hand clear of the box's walls. ``reached``: the gripper's wrist
-    within the arm's reach at the release (the planner's WithinReach)."""
-    from gfc.skills.place import gripper_clears_table, gripper_clears_walls, target_frame
+    release; into a box: the hand clear of the box's walls. ``reached``: the gripper in reach
+    at the release (:func:`in_reach`), aimed as Place aims it, by the object's pose in the
+    fingers now."""
+    from gfc.skills.place import (
+        gripper_clears_table,
+        gripper_clears_walls,
+        in_hand,
+        target_frame,
+    )
     from gfc.tasks.compile import (
         BASE_FOOTPRINT,
         PLACE_CLEARANCE,
@@ -143,13 +203,11 @@ def place_clear(world: Any, arm: str, obj: str, target: str, X_TO: Array) -> tup
         footprint_in_W,
         footprints_apart,
         on_table_top,
-        wrist_within_reach,
     )
 
-    held = world.held[arm]
     X_WO = target_frame(world, target) @ X_TO
-    X_WE = X_WO @ gm.inverse(held.X_EO)
-    reached = wrist_within_reach(gm.inverse(world.X_WB[arm]) @ X_WE)
+    X_WE = X_WO @ gm.inverse(in_hand(world, arm, obj))     # as Place.execute aims
+    reached = in_reach(world.X_WB[arm], X_WE)
     kind = world.kinds[obj]
     if target != "table":
         return reached and gripper_clears_walls(X_WE, world.kinds[target],
@@ -170,12 +228,11 @@ def place_clear(world: Any, arm: str, obj: str, target: str, X_TO: Array) -> tup
 
 def move_clear(world: Any, arm: str, X_BE: Array) -> tuple[bool, bool]:
     """(clear, reached) of one Move candidate, by geometry alone: the held object's bounds
-    above the table's top and apart from every other object's; ``reached``: the wrist within
-    the arm's reach (the planner's WithinReach)."""
+    above the table's top and apart from every other object's; ``reached``: the gripper in
+    reach (:func:`in_reach`)."""
     from gfc.sim import predicates as pr
-    from gfc.tasks.compile import wrist_within_reach
 
-    reached = wrist_within_reach(X_BE)
+    reached = in_reach(world.X_WB[arm], world.X_WB[arm] @ X_BE)
     held = world.held[arm]
     if held is None:
         return reached, reached
@@ -192,15 +249,14 @@ def move_clear(world: Any, arm: str, X_BE: Array) -> tuple[bool, bool]:
 def hook_clear(world: Any, arm: str, tool: str, obj: str, params: Array) -> tuple[bool, bool]:
     """(clear, reached) of one Push / Pull candidate, by geometry alone: the tool set down at
     the parameters (:func:`gfc.skills.push_pull.hook_down_pose`) keeps its parts (oriented
-    boxes) off the object's; ``reached``: the gripper's wrist within reach there."""
+    boxes) off the object's; ``reached``: the gripper in reach there (:func:`in_reach`)."""
     from gfc.compose.spatial import part_boxes_O
     from gfc.sim.objects import KINDS
     from gfc.skills.push_pull import hook_down_pose
-    from gfc.tasks.compile import wrist_within_reach
 
     X_WT = hook_down_pose(world, arm, tool, params)
     X_WE = X_WT @ gm.inverse(world.held[arm].X_EO)
-    reached = wrist_within_reach(gm.inverse(world.X_WB[arm]) @ X_WE)
+    reached = in_reach(world.X_WB[arm], X_WE)
     X_WO = world.object_pose(obj)
     meets = any(gm.boxes_overlap(X_WT @ np.asarray(Xa), ha, X_WO @ np.asarray(Xb), hb, 0.0)
                 for Xa, ha in part_boxes_O(KINDS[world.kinds[tool]])
@@ -270,7 +326,7 @@ def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: in
                     observed[nm] = obj_B(w, arm, key.tool or "hook")
                 elif role == "target":
                     observed[nm] = target_B(w, arm, key.target or "table")
-            n = {"regrasp": REGRASP_CANDIDATES, "place": CANDIDATES,
+            n = {"regrasp": REGRASP_CANDIDATES, "pick": CANDIDATES, "place": CANDIDATES,
                  "move": CANDIDATES, "push": CANDIDATES, "pull": CANDIDATES}.get(key.skill, 1)
             t0 = time.perf_counter()
             smp = condition_and_sample(model, entry, observed, n, sampler=sampler, steps=steps,
@@ -281,6 +337,9 @@ def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: in
             if key.skill == "regrasp":
                 pick_i = choose_regrasp(w.X_WB[arm], w.object_pose(obj),
                                         w.ee_pose(w.other(arm)), a)
+            elif key.skill == "pick":
+                pick_i = choose_candidate([pick_clear(w, arm, obj, gm.vec9_to_pose(v))
+                                           for v in a])
             elif key.skill == "place":
                 pick_i = choose_candidate([place_clear(w, arm, obj, key.target or "table",
                                                        gm.vec9_to_pose(v)) for v in a])

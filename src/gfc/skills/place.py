@@ -34,6 +34,12 @@ PRE_PLACE = 0.08
 SUPPORT_PENETRATION = 0.012  # how deep a placement may dig into its support (m)
 
 
+def in_hand(world: World, arm: str, obj: str) -> Array:
+    """X_EO: the held object's pose in the gripper's frame as it is now (the grasp as first
+    closed is ``world.held[arm].X_EO``; the grip check measures the difference)."""
+    return gm.inverse(world.ee_pose(arm)) @ world.object_pose(obj)
+
+
 def covering(kind: str, target_kind: str) -> bool:
     """Placing a lid on a box covers the box (it rests on the rim, not inside)."""
     return kind == "lid" and target_kind in pr.BOX_INNER
@@ -122,12 +128,17 @@ class Place(Skill):
             lo, _ = pr.world_aabb(kind, gm.inverse(target_frame(world, target)) @ X_WO)
             if lo[2] < -SUPPORT_PENETRATION:
                 raise fail1(f"placement digs {-lo[2] * 100:.1f} cm into the {target}")
-            X_WE = X_WO @ gm.inverse(held.X_EO)
+            # the hand goes where the object, as it sits in the fingers now, lands at X_TO:
+            # a grasp turns a little in the fingers on the way (within the grip check's
+            # tolerance), and a hand placed by the grasp as first closed sets the object
+            # down turned by as much
+            X_WE = X_WO @ gm.inverse(in_hand(world, arm, obj))
             q_place = solve_target(world, arm, X_WE, world.query((arm,), ((target, obj),)),
                                    "place")
             query = world.query((arm,))
             reach_standoff(world, arm, X_WE, PRE_PLACE, raised, query, "pre-place",
                            q_seed=q_place)
+            X_WE = X_WO @ gm.inverse(in_hand(world, arm, obj))   # as it sits after the carry
             descend = Query((arm,), query.carry, allow((obj, target)), 0.0)
             straight(world, arm, X_WE, descend, "descent")
             open_gripper(world, arm)

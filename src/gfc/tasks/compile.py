@@ -13,6 +13,7 @@ orthogonal-linear map W → B on every pose node, so its score maps back exactly
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any, Protocol
@@ -130,6 +131,31 @@ REACH_INNER = 0.24
 #: configurations it flagged were in collision
 COLUMN_TOP = 0.40
 COLUMN_RADIUS = 0.20
+
+
+def box_holding(objects: Sequence[ObjectSpec], kind: str, X_WO: np.ndarray
+                ) -> ObjectSpec | None:
+    """The box among ``objects`` that an object of ``kind`` at X_WO lies in, if any."""
+    return next((o for o in objects
+                 if o.kind in BOX_INNER and in_box(kind, X_WO, o.kind, o.X_WO)), None)
+
+
+def boxes_near(objects: Sequence[ObjectSpec], X_WO: np.ndarray,
+               exclude: ObjectSpec | None = None) -> list[ObjectSpec]:
+    """The boxes among ``objects`` whose centre lies within NEAR_BOX of X_WO (in the plane),
+    other than ``exclude`` and any whose outer footprint holds X_WO (a lid on its box)."""
+    out = []
+    for o in objects:
+        if o.kind not in BOX_INNER or o is exclude:
+            continue
+        d = gm.inverse(o.X_WO)[:2, :2] @ (X_WO[:2, 3] - o.X_WO[:2, 3])
+        if np.linalg.norm(d) > NEAR_BOX:
+            continue
+        half = np.asarray(BOX_INNER[o.kind]) / 2 + WALL
+        if bool(np.all(np.abs(d) <= half)):
+            continue
+        out.append(o)
+    return out
 
 
 def energy_met(energy: Any, *poses: np.ndarray) -> bool:
@@ -445,25 +471,12 @@ class _Builder:
 
     def box_holding(self, kind: str, X_WO: np.ndarray) -> ObjectSpec | None:
         """The box of the scene that an object of ``kind`` at X_WO lies in, if any."""
-        return next((o for o in self.scene.objects
-                     if o.kind in BOX_INNER and in_box(kind, X_WO, o.kind, o.X_WO)), None)
+        return box_holding(self.scene.objects, kind, X_WO)
 
     def boxes_near(self, X_WO: np.ndarray, exclude: ObjectSpec | None = None
                    ) -> list[ObjectSpec]:
-        """The scene's boxes whose centre lies within NEAR_BOX of X_WO (in the plane), other
-        than ``exclude`` and any whose outer footprint holds X_WO (a lid on its box)."""
-        out = []
-        for o in self.scene.objects:
-            if o.kind not in BOX_INNER or o is exclude:
-                continue
-            d = gm.inverse(o.X_WO)[:2, :2] @ (X_WO[:2, 3] - o.X_WO[:2, 3])
-            if np.linalg.norm(d) > NEAR_BOX:
-                continue
-            half = np.asarray(BOX_INNER[o.kind]) / 2 + WALL
-            if bool(np.all(np.abs(d) <= half)):
-                continue
-            out.append(o)
-        return out
+        """The scene's boxes near X_WO (:func:`boxes_near`)."""
+        return boxes_near(self.scene.objects, X_WO, exclude)
 
     def leftwards(self) -> np.ndarray:
         """The unit vector in W from the right arm's base to the left arm's."""
