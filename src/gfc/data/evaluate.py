@@ -8,6 +8,13 @@ values and its action (and effects) sampled by the GFC sampler on a one-factor g
 action is executed in the simulator and its outcome recorded. Trials whose setup fails are
 counted apart (``setup_failed``) and not as trials of the model.
 
+Pick, Place, Move, Push and Pull sample ``CANDIDATES`` per trial and execute the first that
+keeps clear of what the model does not see, by geometry alone, as the planner's factors
+judge it, and that the arm reaches (the wrist's reach and the reachability map;
+:func:`pick_clear`, :func:`place_clear`, :func:`move_clear`, :func:`hook_clear`,
+:func:`choose_candidate`). The object a Move, Place or ReGrasp acts on is held by the
+collection's own set-up grasp (``HELD_GRASP_DOMAIN`` in :mod:`gfc.data.episodes`).
+
 ReGrasp's model sees the giving gripper (pre node ``other_ee``); as the planner's checks do,
 the first of ``REGRASP_CANDIDATES`` candidates whose gripper boxes are clear of the giving
 gripper's (:func:`gfc.skills.regrasp.grippers_clear`), whose wrist the receiver reaches
