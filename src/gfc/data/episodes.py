@@ -54,6 +54,13 @@ REGRASP_MAX_UP = 0.7
 #: down), the free side was mostly underneath, out of the receiver's reach: 10% of the
 #: hand-overs succeeded.
 FACING_HANDOVER_KINDS = ("cube",)
+#: kinds whose giver faces the receiver too (as FACING_HANDOVER_KINDS), with the receiving
+#: grasps drawn as for any hand-over: the nail, held by its tip end (HELD_GRASP_DOMAIN), holds
+#: its free head end out beside the giver's fingers, level with them. Offered at a Move's
+#: random orientation, the free end pointed anywhere: in 24 regrasp_nail eval-skills trials
+#: no sampled grasp had the receiver's wrist within reach in 10, and 11 failed with no IK
+#: for the re-grasp pose
+FACING_POSE_KINDS = (*FACING_HANDOVER_KINDS, "nail")
 #: the giver's approach axis: the horizontal direction from its base to the receiver's,
 #: turned about the vertical by up to this much (rad) and tilted down by up to the second
 HANDOVER_FACING_YAW = 0.5
@@ -662,9 +669,9 @@ class _Chunk:
 
     def handover_pose(self, giver: str, obj: str) -> bool:
         """The giver moves ``obj`` to a pose over the strip both arms reach (for
-        FACING_HANDOVER_KINDS facing the receiver, see facing_rotation)."""
+        FACING_POSE_KINDS facing the receiver, see facing_rotation)."""
         w = self.world
-        facing = w.kinds[obj] in FACING_HANDOVER_KINDS
+        facing = w.kinds[obj] in FACING_POSE_KINDS
         for _ in range(HANDOVER_TRIES):
             R = facing_rotation(w, giver, self.rng) if facing else \
                 Move.propose(self.rng)[:3, :3]
