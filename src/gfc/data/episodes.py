@@ -322,12 +322,12 @@ PART_WEIGHT = {("pot", "handle"): 6.0, ("mug_pink", "handle"): 60.0,
 #: how a scene's object is held before a skill that acts on it held (Move, Place: one hand;
 #: ReGrasp: the giver), by (skill, kind): keyword limits of propose_grasp. The pot in one hand
 #: by the rim, not a handle: across a handle the fingers close along the axis the pot's weight
-#: turns it about (13 cm out), and in eval-skills (place_pot_table, 30 trials) 10 of 19
+#: turns it about (13 cm out), and in eval-skills (place_pot_table, 29 trials) 10 of 19
 #: handle grasps turned 0.17-0.36 rad in the fingers on the carry, 0 of 10 rim grasps did. A
 #: nail handed over is held by its shaft's tip end (the third of it nearest the tip), leaving
-#: room for a second hand: in 9 regrasp_nail scenes, a giver holding the shaft 1-4 cm from
-#: the centre of mass left 0-6 of 256 receiving proposals clear of its hand (the open
-#: grippers' boxes), one 4.4 cm towards the tip 29 and two at the head 63 and 69.
+#: room for a second hand: in 9 regrasp_nail scenes, a giver holding the shaft within 3 cm
+#: of the centre of mass (6 scenes) left 0-6 of 256 receiving proposals clear of its hand
+#: (the open grippers' boxes), one 4.4 cm towards the tip 29 and two at the head 63 and 69.
 HELD_GRASP_DOMAIN: dict[tuple[str, str], dict[str, Any]] = {
     ("move", "pot"): {"skip_parts": ("handle",)},
     ("place", "pot"): {"skip_parts": ("handle",)},

@@ -144,9 +144,8 @@ def pick_clear(world: Any, arm: str, obj: str, X_OG: Array) -> tuple[bool, bool]
     factors judge it (:meth:`gfc.tasks.compile._Builder.skill_constraints`): the open gripper
     clear of the object's own parts with a part between its fingers (``grasp_clear``), above
     the table top by PICK_ABOVE_MARGIN, clear of the walls of the box it lies in and of the
-    boxes near it, the wrist at the grasp and
-    the pre-grasp clear of the arm's base column; ``reached``: the grasp and the pre-grasp in
-    reach (:func:`in_reach`)."""
+    boxes near it, the wrist at the grasp and the pre-grasp clear of the arm's base column;
+    ``reached``: the grasp and the pre-grasp in reach (:func:`in_reach`)."""
     from gfc.compose.spatial import GraspClearOfColumn, GripperAbove
     from gfc.sim.scene import ObjectSpec
     from gfc.skills.motion import APPROACH, backed_off
