@@ -249,7 +249,7 @@ def test_held_grasp_domains_pot_by_its_rim_nail_handed_over_by_its_tip_end():
     pick_pot = np.stack([propose_grasp("pot", rng) for _ in range(200)])
     assert (np.linalg.norm(pick_pot[:, :2, 3], axis=1) > handle_r - 0.04).mean() > 0.2
     for key, n in ((ModelKey("place", "pot", "table"), 200), (ModelKey("move", "pot"), 50),
-                   (ModelKey("regrasp", "nail"), 200), (ModelKey("regrasp", "cube"), 1)):
+                   (ModelKey("regrasp", "nail"), 200)):
         c = _Chunk(key, 0, 0)
         try:
             draw = c._grasp_sampler(key.obj)

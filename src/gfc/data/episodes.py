@@ -329,9 +329,9 @@ PART_WEIGHT = {("pot", "handle"): 6.0, ("mug_pink", "handle"): 60.0,
 #: of the centre of mass (6 scenes) left 0-6 of 256 receiving proposals clear of its hand
 #: (the open grippers' boxes), one 4.4 cm towards the tip 29 and two at the head 63 and 69.
 HELD_GRASP_DOMAIN: dict[tuple[str, str], dict[str, Any]] = {
-    ("move", "pot"): {"skip_parts": ("handle",)},
-    ("place", "pot"): {"skip_parts": ("handle",)},
-    ("regrasp", "nail"): {"skip_parts": ("head",), "bar_span": (0.0, 0.3)},
+    ("move", "pot"): {"skip_parts": ("handle",), "broad": False},
+    ("place", "pot"): {"skip_parts": ("handle",), "broad": False},
+    ("regrasp", "nail"): {"skip_parts": ("head",), "bar_span": (0.0, 0.3), "broad": False},
 }
 #: a part no wider than this across both horizontal sides and taller than wide is a vertical
 #: bar (a mug's handle): grasped from outside, fingers closing across it
@@ -384,7 +384,7 @@ def propose_bar_grasp(kind: str, part: Any, rng: np.random.Generator,
 
 
 def propose_grasp(kind: str, rng: np.random.Generator, *, sides: bool = False,
-                  skip_parts: tuple[str, ...] = (),
+                  skip_parts: tuple[str, ...] = (), broad: bool = True,
                   bar_span: tuple[float, float] = (0.0, 1.0)) -> Array:
     """X_OG around the object: a top-down grasp across a graspable part, anywhere along it.
 
@@ -397,14 +397,14 @@ def propose_grasp(kind: str, rng: np.random.Generator, *, sides: bool = False,
     and for SOLID_KINDS the grasp rolled about the part's long axis, to approach from below or
     from either side. A share
     ``BROAD_PICK`` comes from Pick.propose instead (top-down or sideways, anywhere).
-    ``skip_parts`` (part names, their +-xyz suffix dropped): parts not to grasp, and no broad
-    share; ``bar_span``: where along a bar's usable length it is grasped, as fractions from
-    its low end (see HELD_GRASP_DOMAIN).
+    ``skip_parts`` (part names, their +-xyz suffix dropped): parts not to grasp; ``broad``:
+    False, no broad share; ``bar_span``: where along a bar's usable length it is grasped, as
+    fractions from its low end (see HELD_GRASP_DOMAIN).
     """
     k = KINDS[kind]
     parts = [p for p in k.parts if p.shape == "box" and min(p.size[:2]) <= MAX_GRASP_WIDTH
              and p.name.rstrip("+-xyz") not in skip_parts]
-    if not parts or (not skip_parts and rng.random() < BROAD_PICK):
+    if not parts or (broad and rng.random() < BROAD_PICK):
         return Pick.propose(kind, rng)
     w = np.array([max(p.size[:2]) * PART_WEIGHT.get((kind, p.name.rstrip("+-xyz")), 1.0)
                   for p in parts])

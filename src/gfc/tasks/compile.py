@@ -469,15 +469,6 @@ class _Builder:
                 GripperClear(GRIPPER_BOXES_E, gripper_spheres_E(), GRIPPER_MARGIN),
                 CONSTRAINT_WEIGHT))
 
-    def box_holding(self, kind: str, X_WO: np.ndarray) -> ObjectSpec | None:
-        """The box of the scene that an object of ``kind`` at X_WO lies in, if any."""
-        return box_holding(self.scene.objects, kind, X_WO)
-
-    def boxes_near(self, X_WO: np.ndarray, exclude: ObjectSpec | None = None
-                   ) -> list[ObjectSpec]:
-        """The scene's boxes near X_WO (:func:`boxes_near`)."""
-        return boxes_near(self.scene.objects, X_WO, exclude)
-
     def leftwards(self) -> np.ndarray:
         """The unit vector in W from the right arm's base to the left arm's."""
         axis = self.scene.arm_bases["left"][:3, 3] - self.scene.arm_bases["right"][:3, 3]
@@ -579,7 +570,7 @@ class _Builder:
                 # and clear of the walls of a box the object lies in: 5 of 36 Hammer Nail
                 # picks of the hammer from box1 had the wrist or a finger in a wall
                 X_WO = gm.vec9_to_pose(np.asarray(pre.observed, dtype=float))
-                box = self.box_holding(self.kinds[c.args["obj"]], X_WO)
+                box = box_holding(self.scene.objects, self.kinds[c.args["obj"]], X_WO)
                 if box is not None:
                     self.graph.spatial.append(SpatialFactor(
                         f"grasp ({c.arm}) clear of {box.name}'s walls @{c.step}", (b.action,),
@@ -588,7 +579,7 @@ class _Builder:
                 # from the side, its wrist low, often had every IK solution's forearm in
                 # box2's wall (Hammer Nail, 100 trials: 17 of the nail's 87 failed picks met
                 # box2's walls, 6 box1's)
-                for other in self.boxes_near(X_WO, exclude=box):
+                for other in boxes_near(self.scene.objects, X_WO, exclude=box):
                     self.graph.spatial.append(SpatialFactor(
                         f"grasp ({c.arm}) clear of {other.name}'s walls @{c.step}",
                         (b.action,), grasp_clear_of_walls(X_WO, other), CW))
