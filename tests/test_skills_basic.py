@@ -248,3 +248,28 @@ def test_eval_skills_pick_candidates_by_geometry(cube_world):
     # its diagonal they do not
     assert pick_clear(w, "left", "cube", CUBE_TOP)[0] is False
     assert pick_clear(w, "left", "cube", top_grasp(0.0, np.pi / 4)) == (True, True)
+
+
+def test_a_symmetric_pick_leaves_joint_7_room_and_the_moves_turn_with_it():
+    # the hammer picked top-down at its centre with the hand yawed so that joint 7 would close
+    # near its limit: the plan's executor closes on the half turn (the same grasp, fingers
+    # swapped) instead, and a Move to the plan's hand pose, made for the grasp as commanded,
+    # still puts the hammer where the plan has it
+    from gfc.skills.motion import joint7_margin
+
+    w = World(SceneSpec("sym", 0, [ObjectSpec("hammer", "hammer",
+                                              on_table("hammer", 0.5, 0.3, yaw=0.3))]))
+    try:
+        w.settle(30)
+        X_OG = top_grasp(0.003, np.pi)
+        q = w.ik("left", w.object_pose("hammer") @ X_OG)
+        assert q is not None and joint7_margin(q) < 0.5           # the premise
+        assert Pick.execute(w, "left", "hammer", X_OG, symmetric=True).ok
+        assert w.held["left"].flipped and joint7_margin(w.arm_q("left")) > 1.0
+        X_WE = gm.make((0.5, 0.1, 0.35), gm.rot_z(0.3 + np.pi) @ gm.rot_x(np.pi))
+        o = Move.execute(w, "left", gm.inverse(w.X_WB["left"]) @ X_WE)
+        assert o.ok, o
+        dp, dr = gm.pose_distance(w.object_pose("hammer"), X_WE @ gm.inverse(X_OG))
+        assert dp < 0.015 and dr < 0.06, (dp, dr)
+    finally:
+        w.close()

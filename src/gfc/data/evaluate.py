@@ -356,13 +356,13 @@ def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: in
                                            for v in a])
             act = a[pick_i]
             if key.skill == "pick":
-                o = Pick.execute(w, arm, obj, gm.vec9_to_pose(act))
+                o = Pick.execute(w, arm, obj, gm.vec9_to_pose(act), symmetric=True)
             elif key.skill == "move":
                 o = Move.execute(w, arm, gm.vec9_to_pose(act))
             elif key.skill == "place":
                 o = Place.execute(w, arm, obj, key.target or "table", gm.vec9_to_pose(act))
             elif key.skill == "regrasp":
-                o = ReGrasp.execute(w, arm, obj, gm.vec9_to_pose(act))
+                o = ReGrasp.execute(w, arm, obj, gm.vec9_to_pose(act), symmetric=True)
             else:
                 skill = Push if key.skill == "push" else Pull
                 o = skill.execute(w, arm, key.tool or "hook", obj, np.asarray(act, dtype=float))

@@ -72,13 +72,13 @@ def _execute_call(world: World, b: StepBinding, sample: dict[str, np.ndarray]) -
     c, c_args = b.call, b.call.args
     p = params_of(b, sample[b.action], world) if b.action else None
     if c.skill == "pick":
-        return Pick.execute(world, c.arm, c_args["obj"], p)
+        return Pick.execute(world, c.arm, c_args["obj"], p, symmetric=True)
     if c.skill == "place":
         return Place.execute(world, c.arm, c_args["obj"], c_args["target"], p)
     if c.skill == "move":
         return Move.execute(world, c.arm, p)
     if c.skill == "regrasp":
-        return ReGrasp.execute(world, c.arm, c_args["obj"], p)
+        return ReGrasp.execute(world, c.arm, c_args["obj"], p, symmetric=True)
     if c.skill == "push":
         return Push.execute(world, c.arm, c_args["tool"], c_args["obj"], p)
     if c.skill == "pull":

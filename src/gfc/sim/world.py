@@ -55,6 +55,10 @@ class Held:
     obj: str
     X_EO: Array  # measured right after the grasp closed
     constraint: int | None = None  # an attachment constraint, where one is used
+    #: the hand closed half a turn about its approach axis from the commanded grasp (the
+    #: fingers swapped: the same grasp, see gfc.skills.motion.symmetric_grasp); the hand
+    #: targets of a plan made for the commanded grasp turn with it (motion.hand_target)
+    flipped: bool = False
 
 
 @dataclass

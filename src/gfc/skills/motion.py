@@ -193,6 +193,43 @@ def close_on(world: World, arm: str, obj: str) -> Held:
     return held
 
 
+#: the Panda hand is symmetric under half a turn about its approach axis (E's z): the fingers
+#: trade places and the grasp is the same
+HALF_TURN = gm.make(np.zeros(3), gm.rot_z(np.pi))
+
+
+def joint7_margin(q: Array) -> float:
+    """How far (rad) the last joint, which half a turn of the hand moves by pi, is from its
+    limits."""
+    return float(min(q[6] - Q_LOW[6], Q_HIGH[6] - q[6]))
+
+
+def symmetric_grasp(world: World, arm: str, X_WG: Array) -> tuple[Array, bool]:
+    """Of the grasp X_WG and its half turn (the same grasp, fingers swapped), the one whose
+    IK solution (seeded by the arm's configuration now) leaves the last joint farther from its
+    limits, and whether that is the half turn. A grasp closed with that joint near a limit
+    cannot turn the hand that way afterwards: a carry that turns it goes round the other way,
+    the whole arm swinging with the object. A hammer held top-down at the handle's centre,
+    joint 7 at -2.66 rad, carried 20 cm with its yaw unchanged: joint 7 swung by 5.3 rad,
+    joints 1 and 3 by 1.5 and 2.1, and the hammer turned 0.12 rad in the fingers. Of 8 such
+    grasps along the handle (each then carried twice), 2 failed the approach, 2 slipped and 3
+    turned 0.13-0.22 rad; closed on their half turns, all 8 held within 0.04 rad."""
+    q = world.ik(arm, X_WG, None)
+    X_flip = X_WG @ HALF_TURN
+    q_flip = world.ik(arm, X_flip, None)
+    if q_flip is not None and (q is None or joint7_margin(q_flip) > joint7_margin(q)):
+        return X_flip, True
+    return X_WG, False
+
+
+def hand_target(world: World, arm: str, X_WE: Array) -> Array:
+    """The hand pose to command for a planned hand pose X_WE: half a turn about the approach
+    axis if the hand holds its object so turned (Held.flipped), which puts the object where
+    the plan has it."""
+    h = world.held[arm]
+    return X_WE @ HALF_TURN if h is not None and h.flipped else X_WE
+
+
 def open_gripper(world: World, arm: str) -> None:
     world.set_gripper(arm, FINGER_OPEN, steps=120)
 

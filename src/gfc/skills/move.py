@@ -24,7 +24,7 @@ from gfc.skills.base import (
     fail3,
     run_guarded,
 )
-from gfc.skills.motion import _first_that_moves, check_holding, reach
+from gfc.skills.motion import _first_that_moves, check_holding, hand_target, reach
 
 RIGID_POS_TOL = 0.01
 RIGID_ROT_TOL = 0.05
@@ -44,7 +44,7 @@ class Move(Skill):
     @staticmethod
     def execute(world: World, arm: str, X_BE: Array) -> SkillOutcome:
         def body() -> str:
-            X_WE = world.X_WB[arm] @ np.asarray(X_BE, dtype=float)
+            X_WE = hand_target(world, arm, world.X_WB[arm] @ np.asarray(X_BE, dtype=float))
             query = world.query((arm,))
             reach(world, arm, X_WE, query, "move")
             check_holding(world, arm)
@@ -83,6 +83,10 @@ class Move(Skill):
             X_WE = {a: world.X_WB[a] @ np.asarray(X, dtype=float) for a, X in targets.items()}
             objs = {a: world.held[a].obj for a in arms if world.held[a] is not None}  # type: ignore
             shared = len(arms) == 2 and len(objs) == 2 and len(set(objs.values())) == 1
+            if not shared or X_EO is None:
+                # a hand holding its object half a turn round is commanded so turned
+                # (hand_target); the plan's own grasps (X_EO) read its hand poses as planned
+                X_WE = {a: hand_target(world, a, X) for a, X in X_WE.items()}
             if not shared:
                 # independent: one after the other, each avoiding the other's current pose
                 serial_moves(world, X_WE)

@@ -24,6 +24,7 @@ from gfc.skills.motion import (
     reach_standoff,
     solve_target,
     straight,
+    symmetric_grasp,
 )
 
 
@@ -39,7 +40,11 @@ class Pick(Skill):
     )
 
     @staticmethod
-    def execute(world: World, arm: str, obj: str, X_OG: Array) -> SkillOutcome:
+    def execute(world: World, arm: str, obj: str, X_OG: Array,
+                symmetric: bool = False) -> SkillOutcome:
+        """``symmetric``: close the hand on X_OG or its half turn, whichever leaves the last
+        joint more room (motion.symmetric_grasp; a plan's executor does, the data collector
+        does not: its records are of the grasp commanded)."""
         def body() -> str:
             if world.held[arm] is not None:
                 raise fail1(f"{arm} arm already holds {world.held[arm].obj}")  # type: ignore
@@ -47,12 +52,15 @@ class Pick(Skill):
                 raise fail1(f"{obj} is held by the {world.holder_of(obj)[0]} arm")
             X_WO0 = world.object_pose(obj)
             X_WG = X_WO0 @ np.asarray(X_OG, dtype=float)
+            flipped = False
+            if symmetric:
+                X_WG, flipped = symmetric_grasp(world, arm, X_WG)
             query = world.query((arm,))
             q_grasp = solve_target(world, arm, X_WG, query, "grasp")
             reach_standoff(world, arm, X_WG, APPROACH, backed_off, query, "pre-grasp",
                            q_seed=q_grasp)
             straight(world, arm, X_WG, query, "approach")
-            close_on(world, arm, obj)
+            close_on(world, arm, obj).flipped = flipped
             straight(world, arm, raised(world.ee_pose(arm), LIFT), None, "lift")
             why = world.grip_check(arm)
             if why:
