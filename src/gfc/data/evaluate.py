@@ -17,7 +17,8 @@ collection's own set-up grasp (``HELD_GRASP_DOMAIN`` in :mod:`gfc.data.episodes`
 
 ReGrasp's model sees the giving gripper (pre node ``other_ee``); as the planner's checks do,
 the first of ``REGRASP_CANDIDATES`` candidates whose gripper boxes are clear of the giving
-gripper's (:func:`gfc.skills.regrasp.grippers_clear`), whose wrist the receiver reaches
+gripper's (:func:`gfc.skills.regrasp.grippers_clear`) and close on the object as a Pick's
+(``grasp_clear``), whose wrist the receiver reaches
 (:func:`gfc.tasks.compile.wrist_within_reach`) and whose grasp lies in the receiver's
 reachability map (:mod:`gfc.sim.reach`) is executed (no simulator call; see
 :func:`choose_regrasp`).
@@ -107,19 +108,23 @@ def condition_and_sample(model: Any, entry: LibraryEntry, observed: dict[str, Ar
     return {k: np.asarray(v) for k, v in res.samples.items()}
 
 
-def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndarray) -> int:
+def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndarray,
+                   kind: str) -> int:
     """The candidate grasp a hand-over executes, by geometry alone (as the planner's checks
-    judge it): the first whose open gripper keeps clear of the giver's, whose wrist the
-    receiver reaches, and whose grasp and pre-grasp lie in the receiver's reachability map
-    (:mod:`gfc.sim.reach`); failing that, the first clear one within the wrist's reach, the
-    first clear one, the first."""
+    judge it): the first whose open gripper keeps clear of the giver's and closes on the
+    object (``grasp_clear``, as at a Pick), whose wrist the receiver reaches, and whose grasp
+    and pre-grasp lie in the receiver's reachability map (:mod:`gfc.sim.reach`); failing
+    that, the first clear one within the wrist's reach, the first clear one, the first."""
     from gfc.sim.reach import reachable_BE
     from gfc.skills.motion import APPROACH, backed_off
     from gfc.skills.regrasp import grippers_clear
-    from gfc.tasks.compile import wrist_within_reach
+    from gfc.tasks.compile import energy_met, grasp_clear, wrist_within_reach
 
-    X_WE = X_WO @ gm.vec9_to_pose(actions)                     # every candidate at once
-    clear = [i for i in range(len(actions)) if grippers_clear(X_WE[i], X_WE_giver)]
+    G = gm.vec9_to_pose(actions)
+    X_WE = X_WO @ G                                            # every candidate at once
+    holds = grasp_clear(kind)
+    clear = [i for i in range(len(actions))
+             if grippers_clear(X_WE[i], X_WE_giver) and energy_met(holds, G[i])]
     X_BW = gm.inverse(X_WB)
     reach = [i for i in clear if wrist_within_reach(X_BW @ X_WE[i])]
     X_BE = X_BW @ X_WE
@@ -342,7 +347,7 @@ def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: in
             pick_i = 0
             if key.skill == "regrasp":
                 pick_i = choose_regrasp(w.X_WB[arm], w.object_pose(obj),
-                                        w.ee_pose(w.other(arm)), a)
+                                        w.ee_pose(w.other(arm)), a, w.kinds[obj])
             elif key.skill == "pick":
                 pick_i = choose_candidate([pick_clear(w, arm, obj, gm.vec9_to_pose(v))
                                            for v in a])
