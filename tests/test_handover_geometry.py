@@ -309,8 +309,8 @@ def test_wrist_within_reach_is_the_shell_around_the_shoulder() -> None:
 
 
 def test_hand_over_candidate_is_clear_and_reachable_first() -> None:
-    """eval-skills' hand-over choice: clear of the giver, closing on the object (as a Pick's
-    grasp) and reached, else clear and closing, else the first candidate."""
+    """eval-skills' hand-over choice: clear of the giver, reached and closing on the object
+    (as a Pick's grasp), else clear and reached, else clear, else the first candidate."""
     from gfc.data.evaluate import choose_regrasp
 
     X_WB = gm.make((0.0, -0.6, 0.0))              # the receiver's base
@@ -321,10 +321,10 @@ def test_hand_over_candidate_is_clear_and_reachable_first() -> None:
     on_giver = gm.make((0.0, 0.0, -0.04))                 # inside the giver's hand
     acts = np.stack([gm.pose_to_vec9(X) for X in (on_giver, above, top)])
     assert choose_regrasp(X_WB, X_WO, X_WE_giver, acts, "cube") == 2
-    assert choose_regrasp(X_WB, X_WO, X_WE_giver, acts[:2], "cube") == 0
+    assert choose_regrasp(X_WB, X_WO, X_WE_giver, acts[:2], "cube") == 1   # clear, reached
+    assert choose_regrasp(X_WB, X_WO, X_WE_giver, acts[:1], "cube") == 0
     far = gm.make((0.0, -2.0, 0.0))               # a receiver that reaches none of them
-    assert choose_regrasp(far, X_WO, X_WE_giver, acts, "cube") == 2
-    assert choose_regrasp(far, X_WO, X_WE_giver, acts[[0, 2]], "cube") == 1
+    assert choose_regrasp(far, X_WO, X_WE_giver, acts, "cube") == 1       # the first clear
 
 
 def test_grasp_off_the_hammer_handle_violates_the_hold() -> None:

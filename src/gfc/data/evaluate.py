@@ -111,10 +111,11 @@ def condition_and_sample(model: Any, entry: LibraryEntry, observed: dict[str, Ar
 def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndarray,
                    kind: str) -> int:
     """The candidate grasp a hand-over executes, by geometry alone (as the planner's checks
-    judge it): the first whose open gripper keeps clear of the giver's and closes on the
-    object (``grasp_clear``, as at a Pick), whose wrist the receiver reaches, and whose grasp
-    and pre-grasp lie in the receiver's reachability map (:mod:`gfc.sim.reach`); failing
-    that, the first clear one within the wrist's reach, the first clear one, the first."""
+    judge it): the first whose open gripper keeps clear of the giver's, whose wrist the
+    receiver reaches, whose grasp and pre-grasp lie in the receiver's reachability map
+    (:mod:`gfc.sim.reach`) and which closes on the object (``grasp_clear``, as at a Pick);
+    failing that, the first such one that may not close on it, the first clear one within
+    the wrist's reach, the first clear one, the first."""
     from gfc.sim.reach import reachable_BE
     from gfc.skills.motion import APPROACH, backed_off
     from gfc.skills.regrasp import grippers_clear
@@ -122,15 +123,15 @@ def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndar
 
     G = gm.vec9_to_pose(actions)
     X_WE = X_WO @ G                                            # every candidate at once
-    holds = grasp_clear(kind)
-    clear = [i for i in range(len(actions))
-             if grippers_clear(X_WE[i], X_WE_giver) and energy_met(holds, G[i])]
+    clear = [i for i in range(len(actions)) if grippers_clear(X_WE[i], X_WE_giver)]
     X_BW = gm.inverse(X_WB)
     reach = [i for i in clear if wrist_within_reach(X_BW @ X_WE[i])]
     X_BE = X_BW @ X_WE
     mapped = reachable_BE(X_BE) & reachable_BE(backed_off(X_BE, APPROACH))
     in_map = [i for i in reach if mapped[i]]
-    return (in_map or reach or clear or [0])[0]
+    holds = grasp_clear(kind)
+    closing = [i for i in in_map if energy_met(holds, G[i])]
+    return (closing or in_map or reach or clear or [0])[0]
 
 
 def in_reach(X_WB: Array, *X_WE: Array) -> bool:
