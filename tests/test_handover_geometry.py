@@ -401,11 +401,8 @@ def test_grasp_on_a_ring_wall_closes_across_it() -> None:
         assert _e(holding, radial) == 0.0
     slipped = gm.grasp_frame((-0.011, 0.057, 0.048), (0.0, -0.22, -0.98), (-1.0, 0.05, -0.01))
     got = _e(holding, slipped)
-    face_cos = holding.face_cos
     holding.sq = holding.sq * 0.0                   # no ring segments: the energy before
-    holding.face_cos = None                         # (nor faces: the ring's walls are none)
     before = _e(holding, slipped)
-    holding.face_cos = face_cos
     assert before <= CONSTRAINT_TOL < 10 * CONSTRAINT_TOL < got
     u = slipped[:2, 3] - centre[:2]
     cos = abs(slipped[:2, 1] @ u) / np.linalg.norm(u)
@@ -417,38 +414,6 @@ def test_grasp_on_a_ring_wall_closes_across_it() -> None:
                                gm.pose_to_vec9(gm.make((-0.1, 0.0, 0.0), gm.rot_x(np.pi)))]))
     e = batch.energy(x).detach().numpy()
     assert e[0] == pytest.approx(got) and e[1] == 0.0
-
-
-def test_grasp_closes_across_two_faces_of_a_box_part() -> None:
-    """A top grasp across the hammer's handle costs nothing, and so does one rolled 90 degrees
-    about it (closing across its height); rolled 37 degrees, as the Hammer Place hand-overs
-    that closed on the handle's edges, it costs exactly the squared shortfall of the closing
-    axis's |cos| to the nearest face normal over SQUEEZE_LEVER, beyond what the other terms
-    cost. The nail (held at any turn about its axis) has no such term."""
-    from gfc.compose.spatial import SQUEEZE_LEVER
-    from gfc.geometry import POS_SCALE
-    from gfc.sim.objects import KINDS
-    from gfc.tasks.compile import GRASP_FACE_TOL, grasp_clear
-
-    hammer = KINDS["hammer"]
-    handle = hammer.part_pose_O(hammer.parts[0])
-    term = grasp_clear("hammer")
-    assert term.face_cos == pytest.approx(np.cos(GRASP_FACE_TOL))
-    assert grasp_clear("nail").face_cos is None
-    at = (-0.1, float(handle[1, 3]), float(handle[2, 3]))
-    down = gm.make(at, gm.rot_x(np.pi))
-    assert _e(term, down) == 0.0
-    side = gm.make(at, gm.rot_x(np.pi / 2) @ gm.rot_x(np.pi))   # closing along the height
-    assert _e(term, side) == 0.0
-    roll = np.deg2rad(37.0)
-    rolled = gm.make(at, gm.rot_x(roll) @ gm.rot_x(np.pi))
-    got = _e(term, rolled)
-    term.face_cos = None
-    before = _e(term, rolled)
-    cos = max(abs(np.cos(roll)), abs(np.sin(roll)))
-    assert got - before == pytest.approx(
-        ((np.cos(GRASP_FACE_TOL) - cos) * SQUEEZE_LEVER / POS_SCALE) ** 2, rel=1e-6)
-    assert got - before > 0.0
 
 
 def test_grasp_below_keeps_the_hand_under_the_struck_top() -> None:

@@ -485,7 +485,7 @@ class GraspClear(_PoseEnergy):
                  hold_E: tuple[Sequence[float], Sequence[float]] | None = None,
                  hold_depth: float = 0.0, centre_tol: float | None = None,
                  rings_O: Sequence[Sequence[float] | None] | None = None,
-                 squeeze_cos: float = 0.85, face_cos: float | None = None) -> None:
+                 squeeze_cos: float = 0.85) -> None:
         """``boxes_E``: (centre, half extents) axis-aligned in E; ``boxes_O``: (pose 4x4 in
         O, half extents). ``hold_E``: a box in E (the space between the fingers) that some
         part must reach into by at least ``hold_depth`` — the squared shortfall is added — so
@@ -497,11 +497,7 @@ class GraspClear(_PoseEnergy):
         segment of (the ring's axis along O's z), or None: a grasp on such a part closes along
         the ring's radius through E's origin, to ``squeeze_cos`` (|cos|) — the shortfall over
         a finger's length (SQUEEZE_LEVER), squared, is added. The radius through the grasp,
-        not the segment's own axis, so the term does not jump between segments. ``face_cos``
-        (with ``hold_E``): on a part that is no ring segment, the closing axis within
-        arccos(face_cos) of one of the part's axes (a face normal), so that the fingers close
-        across two parallel faces, not on an edge — the shortfall over SQUEEZE_LEVER,
-        squared, is added."""
+        not the segment's own axis, so the term does not jump between segments."""
         super().__init__()
         self.centre_tol = None if centre_tol is None else float(centre_tol)
         f64 = torch.float64
@@ -522,7 +518,6 @@ class GraspClear(_PoseEnergy):
         self.sq = torch.tensor([[*map(float, c), 1.0] if c is not None else [0.0] * 4
                                 for c in rings], dtype=f64)
         self.squeeze_cos = float(squeeze_cos)
-        self.face_cos = None if face_cos is None else float(face_cos)
 
     #: the object's parts may differ between terms of one batch (see :meth:`stacked`)
     row_params = ("cb", "Rb", "hb", "sq")
@@ -578,24 +573,7 @@ class GraspClear(_PoseEnergy):
             if self.centre_tol is not None:
                 e = e + self._off_centre(p, R, cb, Rb, hb, which)
             e = e + self._off_radius(p, R, which)
-            if self.face_cos is not None:
-                e = e + self._off_faces(R, Rb, which)
         return e
-
-    def _off_faces(self, R: torch.Tensor, Rb: torch.Tensor, which: torch.Tensor
-                   ) -> torch.Tensor:
-        """The squared shortfall, over SQUEEZE_LEVER, below ``face_cos`` of the largest |cos|
-        between the closing axis (E's y) and the axes of the part ``which`` of each row (its
-        face normals); nothing for a ring segment (:meth:`_off_radius` has those)."""
-        N = R.shape[0]
-        rows = torch.arange(N)
-        pick = (rows, which) if Rb.shape[0] == N else (torch.zeros_like(which), which)
-        Rp = Rb[pick]                                                      # (N, 3, 3) in O
-        cos = (R[:, :, 1:2] * Rp).sum(1).abs().max(dim=-1).values          # (N,)
-        sq = self.sq.to(R.dtype)
-        ring = sq[rows, which] if sq.ndim == 3 else sq[which]              # (N, 4)
-        short = (self.face_cos - cos).clamp_min(0.0) * (1.0 - ring[:, 3])
-        return (short * SQUEEZE_LEVER / POS_SCALE) ** 2
 
     def _off_radius(self, p: torch.Tensor, R: torch.Tensor, which: torch.Tensor
                     ) -> torch.Tensor:

@@ -877,14 +877,6 @@ GRASP_HOLD_DEPTH_KIND = {"mug_pink": 0.010, "mug_green": 0.010}
 #: 2.8 cm across the handle: one finger touched first and the hand closed to 0-1.8 cm on an
 #: edge, and the hammer slipped when the giver let go
 GRASP_CENTRE_TOL = 0.01
-#: rad the closing axis may turn from a face normal of the part it closes on. Hammer Place's
-#: hand-over grasps rolled some 37 degrees about the handle (between the collected grasps'
-#: rolls of 0 and 90 degrees) close on its edges: in 5 re-planned trials, 7 of the 11 such
-#: hand-overs executed slipped or dropped the hammer (the hand closed to 0.2-1.9 cm on the
-#: 2.4 cm handle), and all 6 with the fingers across two faces held (2.1-2.4 cm). Of 139
-#: collected hand-over grasps of the hammer, the closing axis is a median 0.10 rad off a face
-#: normal, 99% within 0.3 (their yaw, tilt and roll noise)
-GRASP_FACE_TOL = 0.3
 
 
 #: the height (m) of the column above a mug's opening that a pour into it needs free
@@ -903,16 +895,12 @@ def open_above(kind: str) -> list[tuple[np.ndarray, float]]:
 
 def grasp_clear(kind: str) -> GraspClear:
     """The open gripper's boxes (gfc.skills.regrasp.GRIPPER_BOXES_E) clear of a kind's parts,
-    its finger gap closing on one of them, across two of its faces (GRASP_FACE_TOL) unless
-    the kind has a symmetry axis (a nail's square shaft is held at any turn about it)."""
+    its finger gap closing on one of them."""
     from gfc.skills.regrasp import GRIPPER_BOXES_E
 
-    k = KINDS[kind]
-    return GraspClear(GRIPPER_BOXES_E, part_boxes_O(k), 0.0, hold_E=FINGER_GAP_E,
+    return GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS[kind]), 0.0, hold_E=FINGER_GAP_E,
                       hold_depth=GRASP_HOLD_DEPTH_KIND.get(kind, GRASP_HOLD_DEPTH),
-                      centre_tol=GRASP_CENTRE_TOL, rings_O=part_rings_O(k),
-                      face_cos=None if k.symmetry_axis is not None
-                      else float(np.cos(GRASP_FACE_TOL)))
+                      centre_tol=GRASP_CENTRE_TOL, rings_O=part_rings_O(KINDS[kind]))
 
 
 def grasp_clear_of_walls(X_WO: np.ndarray, box: ObjectSpec) -> GraspClear:
