@@ -233,11 +233,10 @@ def test_held_grasp_domains_pot_by_its_rim_nail_handed_over_by_its_tip_end():
     """The grasp a scene's object is held by before a skill acts on it (HELD_GRASP_DOMAIN):
     Move and Place hold the pot by its rim, never a handle (Pick's proposals do take the
     handles); a nail to be handed over is held at the tip end of its shaft, never its head or
-    the rest of the shaft, the hand pitched down by up to 45 degrees (above the table); other
-    skills' and kinds' samplers are the Pick proposal's."""
+    the rest of the shaft; other skills' and kinds' samplers are the Pick proposal's."""
     import copy
 
-    from gfc.data.episodes import ON_AXIS_PITCH, _Chunk, propose_grasp
+    from gfc.data.episodes import _Chunk, propose_grasp
     from gfc.data.models import ModelKey
     from gfc.sim.objects import KINDS
 
@@ -264,9 +263,6 @@ def test_held_grasp_domains_pot_by_its_rim_nail_handed_over_by_its_tip_end():
             z = G[:, 2, 3]
             assert z.min() >= lo - 1e-9 and z.max() <= lo + 0.3 * span + 1e-9
             assert np.linalg.norm(G[:, :2, 3], axis=1).max() < 0.01   # at the shaft
-            pitch = np.arcsin(np.clip(-G[:, 2, 2], -1.0, 1.0))   # the approach's downward tilt
-            assert pitch.min() > -1e-9 and pitch.max() < np.pi / 4 + 1e-9
-            assert (pitch > ON_AXIS_PITCH).mean() > 0.5          # pitched beyond a Pick's
     # the default is Pick's proposal, draw for draw
     c = _Chunk(ModelKey("place", "nail", "table"), 0, 0)
     try:

@@ -37,7 +37,7 @@ DEFAULT_TARGETS = {"pick": 100, "move": 400, "place": 60, "push": 60, "pull": 60
 #: Push / Pull's hook position must follow the cube's to within 1-2 cm)
 MODEL_TARGETS = {"pick_hammer": 500, "pick_pot": 500, "pick_mug_pink": 400,
                  "pick_mug_green": 400, "push_cube": 400, "pull_cube": 400,
-                 "regrasp_cube": 200, "pick_nail": 200, "regrasp_nail": 200,
+                 "regrasp_cube": 200, "pick_nail": 200,
                  # Place models whose own samples succeeded least (0.50-0.70) on 50-56
                  # (the hammer into its box, trained on 123, fell from 0.72 to 0.52)
                  "place_nail_table": 120, "place_pot_table": 120, "place_cube_box": 120,

@@ -328,15 +328,10 @@ PART_WEIGHT = {("pot", "handle"): 6.0, ("mug_pink", "handle"): 60.0,
 #: room for a second hand: in 9 regrasp_nail scenes, a giver holding the shaft within 3 cm
 #: of the centre of mass (6 scenes) left 0-6 of 256 receiving proposals clear of its hand
 #: (the open grippers' boxes), one 4.4 cm towards the tip 29 and two at the head 63 and 69.
-#: Held there level (pitched by up to ON_AXIS_PITCH, as a Pick before a Strike), the hand sat
-#: low by the standing nail's tip: in 12 set-up scenes 44 of 54 picks failed (the hand or arm
-#: in the table, or no IK) and 2 scenes failed all 12 tries; pitched down by up to 45 degrees,
-#: 8 of 20 failed and every scene picked it.
 HELD_GRASP_DOMAIN: dict[tuple[str, str], dict[str, Any]] = {
     ("move", "pot"): {"skip_parts": ("handle",), "broad": False},
     ("place", "pot"): {"skip_parts": ("handle",), "broad": False},
-    ("regrasp", "nail"): {"skip_parts": ("head",), "bar_span": (0.0, 0.3), "broad": False,
-                          "bar_pitch": np.pi / 4},
+    ("regrasp", "nail"): {"skip_parts": ("head",), "bar_span": (0.0, 0.3), "broad": False},
 }
 #: a part no wider than this across both horizontal sides and taller than wide is a vertical
 #: bar (a mug's handle): grasped from outside, fingers closing across it
@@ -358,8 +353,7 @@ def is_bar(part: Any) -> bool:
 
 
 def propose_bar_grasp(kind: str, part: Any, rng: np.random.Generator,
-                      span: tuple[float, float] = (0.0, 1.0),
-                      max_pitch: float | None = None) -> Array:
+                      span: tuple[float, float] = (0.0, 1.0)) -> Array:
     """X_OG on a vertical bar: the gripper comes from outside the object (along the horizontal
     direction from the object's axis to the bar), level or pitched down by up to 45°, fingers
     closing across the bar, the grasp frame 2-8 mm outside the bar's centre (the fingertips
@@ -367,8 +361,7 @@ def propose_bar_grasp(kind: str, part: Any, rng: np.random.Generator,
     Away from the rim, so that the opening stays free, and firm when the object is tilted.
     A bar on the object's own axis (a nail's shaft) is approached from a random side: held
     there, below its head, the nail leaves its top free for a hammer to strike. ``span``: the
-    stretch of the bar's usable length grasped, as fractions from its low end (its -z);
-    ``max_pitch`` (rad): the largest downward pitch, instead of the default above."""
+    stretch of the bar's usable length grasped, as fractions from its low end (its -z)."""
     k = KINDS[kind]
     X_OP = k.part_pose_O(part)
     c = X_OP[:3, 3]
@@ -384,9 +377,7 @@ def propose_bar_grasp(kind: str, part: Any, rng: np.random.Generator,
     a = -np.array([u[0], u[1], 0.0])                                # approach: inward
     y = np.array([-u[1], u[0], 0.0])                                # fingers: across the bar
     R = np.column_stack([np.cross(y, a), y, a])
-    if max_pitch is None:
-        max_pitch = ON_AXIS_PITCH if on_axis else np.pi / 4
-    pitch = rng.uniform(0.0, max_pitch)                             # from above-outside
+    pitch = rng.uniform(0.0, ON_AXIS_PITCH if on_axis else np.pi / 4)   # from above-outside
     R = Rotation.from_rotvec(-pitch * y).as_matrix() @ R
     R = R @ gm.rot_z(float(rng.choice([0.0, np.pi])) + rng.normal(0.0, 0.08))
     return gm.make(p, R)
@@ -394,8 +385,7 @@ def propose_bar_grasp(kind: str, part: Any, rng: np.random.Generator,
 
 def propose_grasp(kind: str, rng: np.random.Generator, *, sides: bool = False,
                   skip_parts: tuple[str, ...] = (), broad: bool = True,
-                  bar_span: tuple[float, float] = (0.0, 1.0),
-                  bar_pitch: float | None = None) -> Array:
+                  bar_span: tuple[float, float] = (0.0, 1.0)) -> Array:
     """X_OG around the object: a top-down grasp across a graspable part, anywhere along it.
 
     A part is graspable if one horizontal side fits between the fingers; parts are chosen by
@@ -409,8 +399,7 @@ def propose_grasp(kind: str, rng: np.random.Generator, *, sides: bool = False,
     ``BROAD_PICK`` comes from Pick.propose instead (top-down or sideways, anywhere).
     ``skip_parts`` (part names, their +-xyz suffix dropped): parts not to grasp; ``broad``:
     False, no broad share; ``bar_span``: where along a bar's usable length it is grasped, as
-    fractions from its low end, and ``bar_pitch`` its largest downward pitch (rad; see
-    HELD_GRASP_DOMAIN).
+    fractions from its low end (see HELD_GRASP_DOMAIN).
     """
     k = KINDS[kind]
     parts = [p for p in k.parts if p.shape == "box" and min(p.size[:2]) <= MAX_GRASP_WIDTH
@@ -421,7 +410,7 @@ def propose_grasp(kind: str, rng: np.random.Generator, *, sides: bool = False,
                   for p in parts])
     part = parts[int(rng.choice(len(parts), p=w / w.sum()))]
     if is_bar(part):
-        return propose_bar_grasp(kind, part, rng, span=bar_span, max_pitch=bar_pitch)
+        return propose_bar_grasp(kind, part, rng, span=bar_span)
     X_OP = k.part_pose_O(part)
     sx, sy, sz = part.size
     axes = [i for i in (0, 1) if part.size[i] <= MAX_GRASP_WIDTH]
