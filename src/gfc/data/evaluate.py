@@ -368,7 +368,7 @@ def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: in
             elif key.skill == "place":
                 o = Place.execute(w, arm, obj, key.target or "table", gm.vec9_to_pose(act))
             elif key.skill == "regrasp":
-                o = ReGrasp.execute(w, arm, obj, gm.vec9_to_pose(act), symmetric=True)
+                o = ReGrasp.execute(w, arm, obj, gm.vec9_to_pose(act))
             else:
                 skill = Push if key.skill == "push" else Pull
                 o = skill.execute(w, arm, key.tool or "hook", obj, np.asarray(act, dtype=float))

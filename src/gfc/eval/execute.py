@@ -78,7 +78,7 @@ def _execute_call(world: World, b: StepBinding, sample: dict[str, np.ndarray]) -
     if c.skill == "move":
         return Move.execute(world, c.arm, p)
     if c.skill == "regrasp":
-        return ReGrasp.execute(world, c.arm, c_args["obj"], p, symmetric=True)
+        return ReGrasp.execute(world, c.arm, c_args["obj"], p)
     if c.skill == "push":
         return Push.execute(world, c.arm, c_args["tool"], c_args["obj"], p)
     if c.skill == "pull":

@@ -31,7 +31,6 @@ from gfc.skills.motion import (
     solve_target,
     straight,
     straight_first,
-    symmetric_grasp,
 )
 from gfc.skills.pick import Pick
 
@@ -52,9 +51,7 @@ class ReGrasp(Skill):
     )
 
     @staticmethod
-    def execute(world: World, arm: str, obj: str, X_OG: Array,
-                symmetric: bool = False) -> SkillOutcome:
-        """``symmetric``: as Pick's (the receiving grasp or its half turn)."""
+    def execute(world: World, arm: str, obj: str, X_OG: Array) -> SkillOutcome:
         def body() -> str:
             giver = world.other(arm)
             if world.held[arm] is not None:
@@ -63,15 +60,12 @@ class ReGrasp(Skill):
             if gh is None or gh.obj != obj:
                 raise fail1(f"{obj} is not held by the {giver} arm")
             X_WG = world.object_pose(obj) @ np.asarray(X_OG, dtype=float)
-            flipped = False
-            if symmetric:
-                X_WG, flipped = symmetric_grasp(world, arm, X_WG)
             query = world.query((arm,))
             q_grasp = solve_target(world, arm, X_WG, query, "re-grasp")
             reach_standoff(world, arm, X_WG, APPROACH, backed_off, query, "pre-re-grasp",
                            q_seed=q_grasp)
             straight(world, arm, X_WG, query, "re-grasp approach")
-            close_on(world, arm, obj).flipped = flipped
+            close_on(world, arm, obj)
             open_gripper(world, giver)
             world.held[giver] = None
             X_WE_giver = world.ee_pose(giver)
