@@ -17,11 +17,12 @@ collection's own set-up grasp (``HELD_GRASP_DOMAIN`` in :mod:`gfc.data.episodes`
 
 ReGrasp's model sees the giving gripper (pre node ``other_ee``); as the planner's checks do,
 the first of ``REGRASP_CANDIDATES`` candidates whose gripper boxes are clear of the giving
-gripper's (:func:`gfc.skills.regrasp.grippers_clear`) and close on the object as a Pick's
-(``grasp_clear``), whose wrist the receiver reaches
+gripper's (:func:`gfc.skills.regrasp.grippers_clear`), whose wrist the receiver reaches
 (:func:`gfc.tasks.compile.wrist_within_reach`) and whose grasp lies in the receiver's
-reachability map (:mod:`gfc.sim.reach`) is executed (no simulator call; see
-:func:`choose_regrasp`).
+reachability map (:mod:`gfc.sim.reach`) is executed, one that closes on the object as a
+Pick's (``grasp_clear``) first (no simulator call; see :func:`choose_regrasp`). A Pick's own
+trial closes on its grasp or the grasp's half turn, as a plan's executor does
+(``Pick.execute(symmetric=True)``); set-ups close on the grasp as drawn, as the collector does.
 """
 
 from __future__ import annotations

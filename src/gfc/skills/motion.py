@@ -213,7 +213,10 @@ def symmetric_grasp(world: World, arm: str, X_WG: Array) -> tuple[Array, bool]:
     joint 7 at -2.66 rad, carried 20 cm with its yaw unchanged: joint 7 swung by 5.3 rad,
     joints 1 and 3 by 1.5 and 2.1, and the hammer turned 0.12 rad in the fingers. Of 8 such
     grasps along the handle (each then carried twice), 2 failed the approach, 2 slipped and 3
-    turned 0.13-0.22 rad; closed on their half turns, all 8 held within 0.04 rad."""
+    turned 0.13-0.22 rad; closed on their half turns, all 8 held within 0.04 rad. Pick uses
+    it; ReGrasp does not: a receiving hand so turned met the giver or the hammer more often
+    (eval-skills regrasp_hammer: the re-grasp pose in collision in 7 of 24 trials against 3
+    of 25, 12 successes against 18)."""
     q = world.ik(arm, X_WG, None)
     X_flip = X_WG @ HALF_TURN
     q_flip = world.ik(arm, X_flip, None)

@@ -44,10 +44,7 @@ class Pick(Skill):
                 symmetric: bool = False) -> SkillOutcome:
         """``symmetric``: close the hand on X_OG or its half turn, whichever leaves the last
         joint more room (motion.symmetric_grasp; a plan's executor does, the data collector
-        does not: its records are of the grasp commanded). ReGrasp does not: a receiving
-        hand so turned met the giver or the hammer more often (eval-skills regrasp_hammer:
-        the re-grasp pose in collision 7 times in 24 trials against 3 in 25, 12 against 18
-        successes)."""
+        does not: its records are of the grasp commanded)."""
         def body() -> str:
             if world.held[arm] is not None:
                 raise fail1(f"{arm} arm already holds {world.held[arm].obj}")  # type: ignore
