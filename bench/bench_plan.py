@@ -2,6 +2,7 @@
 (the paper: 2.6 s for Pour Cup, 6 s for Hammer Nail on an RTX A6000).
 
 Run: .venv/bin/python bench/bench_plan.py [--repeats 5] [--tasks hammer_nail ...]
+     [--settings sde sde-thread ...]
 """
 
 from __future__ import annotations
@@ -21,8 +22,11 @@ from gfc.tasks.spec import load_task
 
 #: (column, sampler, options); mcmc-low: 10 corrector steps at each level with σ <= 0.3 and
 #: 50 at σ_min, the setting of the README's `eval-skills --sampler mcmc` figures
-#: sde-serial: sde with the temporal and spatial scores one after the other in one thread
-SETTINGS = (("ode", "ode", {}), ("sde", "sde", {}), ("sde-serial", "sde", {"overlap": False}),
+#: sde: the temporal score in a forked child process beside the spatial one (the default where
+#: torch runs one intra-op thread, as here); sde-thread: in a second thread instead;
+#: sde-serial: the two one after the other in one thread. All three draw the same samples.
+SETTINGS = (("ode", "ode", {}), ("sde", "sde", {}), ("sde-thread", "sde", {"overlap": "thread"}),
+            ("sde-serial", "sde", {"overlap": False}),
             ("mcmc", "mcmc", {"final_steps": 200}),
             ("mcmc-low", "mcmc", {"corrector_steps": 10, "final_steps": 50,
                                   "corrector_below": 0.3}))
@@ -34,7 +38,12 @@ def main() -> None:
     ap.add_argument("--candidates", type=int, default=10)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--tasks", nargs="+", default=None, help="only these tasks (default: all)")
+    labels = [label for label, _, _ in SETTINGS]
+    ap.add_argument("--settings", nargs="+", default=labels, choices=labels,
+                    help="only these columns (default: all; the mcmc ones take most of the time)")
     args = ap.parse_args()
+    settings = [s for s in SETTINGS if s[0] in args.settings]
+    widths = {"ode": 7, "sde": 7, "sde-thread": 10, "sde-serial": 10, "mcmc": 11, "mcmc-low": 10}
     names = task_names()
     unknown = sorted(set(args.tasks or ()) - set(names))
     if unknown:
@@ -44,8 +53,10 @@ def main() -> None:
     print(f"{args.candidates} candidates, 50 steps, {args.threads} intra-op thread(s); median of "
           f"{args.repeats}, the settings in alternation (sampler wall time, models loaded, "
           f"graph compiled)")
+    heads = {"mcmc": "mcmc(200) s"}
     print(f"{'task':16s} {'skills':>6s} {'models':>6s} {'free dims':>9s} "
-          f"{'ode s':>7s} {'sde s':>7s} {'serial s':>8s} {'mcmc(200) s':>11s} {'mcmc-low s':>10s}")
+          + " ".join(f"{heads.get(label, label + ' s'):>{widths[label]}s}"
+                     for label, _, _ in settings))
     for name in args.tasks or names:
         task = load_task(task_path(name))
         try:
@@ -54,17 +65,16 @@ def main() -> None:
             print(f"{name:16s} {task.horizon:6d}  skipped: {exc}")
             continue
         layout = ct.graph.compile()
-        runs: dict[str, list[float]] = {label: [] for label, _, _ in SETTINGS}
-        for _, sampler, opts in SETTINGS:                                       # warm-up
+        runs: dict[str, list[float]] = {label: [] for label, _, _ in settings}
+        for _, sampler, opts in settings:                                       # warm-up
             sample_plan(layout, args.candidates, sampler=sampler, seed=0, **opts)
         for r in range(args.repeats):    # the settings in alternation: the machine's speed drifts
-            for label, sampler, opts in SETTINGS:
+            for label, sampler, opts in settings:
                 runs[label].append(sample_plan(layout, args.candidates, sampler=sampler, seed=r,
                                                **opts).seconds)
         times = {label: statistics.median(ts) for label, ts in runs.items()}
         print(f"{name:16s} {task.horizon:6d} {len(layout.groups):6d} {layout.free_dim:9d} "
-              f"{times['ode']:7.3f} {times['sde']:7.3f} {times['sde-serial']:8.3f} "
-              f"{times['mcmc']:11.3f} {times['mcmc-low']:10.3f}")
+              + " ".join(f"{times[label]:{widths[label]}.3f}" for label, _, _ in settings))
 
 
 if __name__ == "__main__":

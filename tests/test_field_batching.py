@@ -4,12 +4,22 @@ one Gram–Schmidt pass with their parameters one row each."""
 
 from __future__ import annotations
 
+import multiprocessing as mp
+
 import pytest
 import torch
 
-from gfc.compose.field import ComposedField, _pose_nodes, annealed_weight, batched_terms
+from gfc.compose import sample_plan
+from gfc.compose.field import (
+    ComposedField,
+    _pose_nodes,
+    annealed_weight,
+    batched_terms,
+    resolve_overlap,
+)
 from gfc.data.library import load_library
 from gfc.diffusion.factor import StackedFactors
+from gfc.errors import GFCError, SamplingError
 from gfc.sim.scene import make_task_scene
 from gfc.tasks import task_path
 from gfc.tasks.compile import compile_task
@@ -103,7 +113,8 @@ def test_overlapped_field_is_the_serial_one(hammer_nail) -> None:  # type: ignor
     layout = hammer_nail
     g = torch.Generator().manual_seed(3)
     x = torch.randn(4, layout.free_dim, generator=g) * 0.4
-    serial, overlapped = ComposedField(layout, overlap=False), ComposedField(layout)
+    serial = ComposedField(layout, overlap=False)
+    overlapped = ComposedField(layout, overlap="thread")
     with torch.no_grad():
         for sigma in (0.01, 0.7):
             assert torch.equal(overlapped(x, sigma), serial(x, sigma))
@@ -120,7 +131,7 @@ def test_overlapped_field_is_the_serial_one(hammer_nail) -> None:  # type: ignor
 
 
 def test_an_error_in_the_overlapped_temporal_score_reaches_the_caller(hammer_nail) -> None:  # type: ignore
-    field = ComposedField(hammer_nail)
+    field = ComposedField(hammer_nail, overlap="thread")
 
     def broken(xf: torch.Tensor, sigma: float) -> torch.Tensor:
         raise RuntimeError("model exploded")
@@ -128,3 +139,76 @@ def test_an_error_in_the_overlapped_temporal_score_reaches_the_caller(hammer_nai
     field.temporal_score = broken  # type: ignore[method-assign]
     with pytest.raises(RuntimeError, match="model exploded"):
         field(torch.zeros(2, hammer_nail.free_dim), 0.1)
+
+
+@pytest.fixture
+def one_thread():  # type: ignore[no-untyped-def]
+    """A forked child process needs one intra-op thread (GNU OpenMP does not survive a fork)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def test_the_temporal_score_in_a_child_process_is_the_serial_one(hammer_nail, one_thread
+                                                                 ) -> None:  # type: ignore
+    """The forked child computes the same composed score to the bit, at every σ and for a
+    second batch size (which starts a new child); close() stops it, and sample_plan leaves no
+    child behind and draws the same samples as with the thread or no overlap."""
+    layout = hammer_nail
+    g = torch.Generator().manual_seed(4)
+    serial = ComposedField(layout, overlap="off")
+    with ComposedField(layout, overlap="process") as field, torch.no_grad():
+        for n, sigma in ((4, 0.01), (4, 0.7), (3, 0.2)):
+            x = torch.randn(n, layout.free_dim, generator=g) * 0.4
+            assert torch.equal(field(x, sigma), serial(x, sigma))
+        worker = field._worker
+        assert worker is not None and worker.proc.is_alive()
+    assert not worker.proc.is_alive() and field._worker is None
+    runs = [sample_plan(layout, 3, steps=4, sampler="sde", seed=1, overlap=m).samples
+            for m in ("process", "thread", "off")]
+    assert not mp.active_children()
+    for other in runs[1:]:
+        assert all((other[k] == runs[0][k]).all() for k in runs[0])
+
+
+def test_an_error_in_the_child_process_reaches_the_caller(hammer_nail, one_thread
+                                                          ) -> None:  # type: ignore
+    field = ComposedField(hammer_nail, overlap="process")
+
+    def broken(xf: torch.Tensor, sigma: float) -> torch.Tensor:
+        raise RuntimeError("model exploded")
+
+    field.temporal_score = broken  # type: ignore[method-assign]   # the child inherits it
+    with pytest.raises(SamplingError, match="(?s)temporal score failed.*model exploded"):
+        field(torch.zeros(2, hammer_nail.free_dim), 0.1)
+    field.close()
+    assert not mp.active_children()
+
+
+def test_a_child_process_whose_parent_end_closes_exits(hammer_nail, one_thread
+                                                       ) -> None:  # type: ignore
+    field = ComposedField(hammer_nail, overlap="process")
+    with torch.no_grad():
+        field(torch.zeros(2, hammer_nail.free_dim), 0.1)
+    worker = field._worker
+    assert worker is not None
+    worker.conn.close()                      # as if the parent had died
+    worker.proc.join(10.0)
+    assert not worker.proc.is_alive()
+    field.close()
+
+
+def test_overlap_modes_are_checked() -> None:
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        with pytest.raises(GFCError, match="2 intra-op threads"):
+            resolve_overlap("process")
+        assert resolve_overlap(True) == "thread" and resolve_overlap(False) == "off"
+        torch.set_num_threads(1)
+        assert resolve_overlap("auto") == "process"
+    finally:
+        torch.set_num_threads(before)
+    with pytest.raises(GFCError, match="unknown overlap mode 'fast'"):
+        resolve_overlap("fast")

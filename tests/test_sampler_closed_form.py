@@ -146,7 +146,8 @@ def test_one_batched_call_per_model_per_step() -> None:
     model = CountingGaussian(graph.temporal[0].model)
     for i, f in enumerate(graph.temporal):
         graph.temporal[i] = type(f)(f.name, f.nodes, model, f.roles)
-    res = sample_plan(graph, 10, sampler="ode", steps=20, seed=0)
+    # in this process: a child process's calls would be counted in the child's copy
+    res = sample_plan(graph, 10, sampler="ode", steps=20, seed=0, overlap="off")
     assert res.evaluations == 20
     assert model.calls == [3 * 10] * 20   # all instances and candidates in one call per step
 

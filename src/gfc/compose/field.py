@@ -10,15 +10,30 @@ held at their values, noised to the current σ (a fixed noise draw per candidate
 from __future__ import annotations
 
 import copy
+import multiprocessing as mp
+import os
+import signal
+import sys
 import threading
+import traceback
+import weakref
 from dataclasses import dataclass
-from typing import Any
+from multiprocessing.connection import Connection
+from typing import Any, Literal
 
 import torch
 
 from gfc.compose.spatial import _PoseEnergy, vec9_to_pR
 from gfc.diffusion.factor import StackedFactors, stack_key
+from gfc.errors import GFCError, SamplingError
 from gfc.graph.core import Layout, ModelGroup, SpatialTerm
+
+#: where the temporal score runs beside the spatial one: ``process`` a forked child process (a
+#: second core, no shared interpreter lock), ``thread`` a second thread, ``off`` one after the
+#: other; ``auto`` is ``process`` where :func:`process_overlap_unavailable` finds nothing
+#: against it, else ``thread``. All give the same composed score to the bit.
+Overlap = Literal["auto", "process", "thread", "off"]
+OVERLAP_MODES: tuple[str, ...] = ("auto", "process", "thread", "off")
 
 
 def annealed_weight(weight: float, sigma: float, n_nodes: int) -> float:
@@ -164,20 +179,59 @@ def model_stacks(groups: list[ModelGroup]) -> tuple[list[_ModelStack], list[Mode
     return stacks, alone
 
 
+def process_overlap_unavailable() -> str | None:
+    """Why the temporal score cannot run in a forked child process here, or None if it can.
+
+    Fork only (the child inherits the loaded models; nothing is pickled), so Linux only; not
+    from a daemonic process (a worker of a multiprocessing pool may have no children); and only
+    with one intra-op thread, because GNU OpenMP's thread pool does not survive a fork."""
+    if not sys.platform.startswith("linux") or "fork" not in mp.get_all_start_methods():
+        return f"forking a process is not supported on {sys.platform}"
+    if mp.current_process().daemon:
+        return "this is a daemonic process (a pool worker), which may not start children"
+    if torch.get_num_threads() != 1:
+        return (f"torch runs {torch.get_num_threads()} intra-op threads; a forked child is "
+                "safe with 1 (torch.set_num_threads(1), or GFC_THREADS=1 for the gfc command)")
+    return None
+
+
+def resolve_overlap(overlap: bool | str) -> str:
+    """``overlap`` (a mode of :data:`OVERLAP_MODES`, or True for ``auto``, False for ``off``)
+    -> the mode that will run: ``process``, ``thread`` or ``off``. Asking for ``process``
+    where it is unavailable is an error that says why."""
+    mode = {True: "auto", False: "off"}.get(overlap, overlap) if isinstance(overlap, bool) \
+        else overlap
+    if mode not in OVERLAP_MODES:
+        raise GFCError(f"unknown overlap mode {overlap!r} (choose from "
+                       f"{', '.join(OVERLAP_MODES)})")
+    if mode in ("auto", "process"):
+        why = process_overlap_unavailable()
+        if why is None:
+            return "process"
+        if mode == "process":
+            raise GFCError(f"the temporal score cannot run in a child process: {why}")
+        return "thread"
+    return mode
+
+
 class ComposedField:
     """``stack_models``: learned models whose networks have one shape run as one stacked
     forward pass per step (the same function; False runs each model's own forward pass).
-    ``overlap``: the temporal score runs in a second thread while this one computes the
-    spatial score (the same values: the two are independent and summed in one order). Most
-    of either is small tensor ops that release the GIL, so on two cores they overlap."""
+    ``overlap`` (:data:`Overlap`): where the temporal score runs while this thread computes
+    the spatial score (the same values: the two are independent and summed in one order).
+    Both are mostly small tensor ops whose Python side holds the interpreter lock, so a
+    second thread overlaps them only in part; a forked child process runs them on the second
+    core. A field that started a child process stops it in :meth:`close` (or as a context
+    manager, or when the field is garbage-collected)."""
 
     def __init__(self, layout: Layout, *, obs_noise: torch.Tensor | None = None,
-                 stack_models: bool = True, overlap: bool = True) -> None:
+                 stack_models: bool = True, overlap: bool | str = True) -> None:
         self.layout = layout
         self.obs_noise = obs_noise   # (N, O) fixed standard-normal draw, or None for clean values
         self.evaluations = 0
         self.stack_models = stack_models
-        self.overlap = overlap
+        self.overlap = resolve_overlap(overlap)
+        self._worker: _TemporalProcess | None = None
         self._stacks: tuple[list[_ModelStack], list[ModelGroup]] | None = None
         # per set of autograd terms: (representative, member positions, stacked index (T, D))
         self._groups: dict[tuple[int, ...],
@@ -320,15 +374,128 @@ class ComposedField:
         self.evaluations += 1
         L = self.layout
         xf = self.full(x, sigma)
-        if self.overlap and L.spatial and L.groups:
-            temporal = _in_thread(self.temporal_score, xf, sigma)
-            spatial = self.spatial_score(xf, sigma)
+        if self.overlap != "off" and L.spatial and L.groups:
+            if self.overlap == "process":
+                temporal = self._in_process(xf, sigma)
+            else:
+                temporal = _in_thread(self.temporal_score, xf, sigma)
+            try:
+                spatial = self.spatial_score(xf, sigma)
+            except BaseException:
+                self.close()       # the child's pending answer is dropped with it
+                raise
             score = temporal() * L.comp_weight.to(x.dtype) + spatial  # Eq. S4 compensation
         else:
             score = self.temporal_score(xf, sigma) * L.comp_weight.to(x.dtype)   # Eq. S4
             if L.spatial:
                 score = score + self.spatial_score(xf, sigma)
         return score[:, L.free_idx]
+
+    def _in_process(self, xf: torch.Tensor, sigma: float) -> Any:
+        """Send (xf, σ) to the child process (started on the first call, or again when xf's
+        shape or dtype changes); returns a function that waits for its temporal score."""
+        w = self._worker
+        if w is None or w.x.shape != xf.shape or w.x.dtype != xf.dtype:
+            self.close()
+            w = self._worker = _TemporalProcess(self, xf.shape, xf.dtype)
+        w.submit(xf, sigma)
+        return w.result
+
+    def close(self) -> None:
+        """Stop the child process, if one runs (the field starts another when called again)."""
+        if self._worker is not None:
+            self._worker.close()
+            self._worker = None
+
+    def __enter__(self) -> ComposedField:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class _TemporalProcess:
+    """A forked child process that computes ``field.temporal_score`` on request. Its inputs and
+    outputs live in shared memory (``x`` and ``out``, fixed shape), so a request is the σ sent
+    through a pipe and the answer one short message back. The child ends when told to, when
+    the pipe closes, or when its parent is gone."""
+
+    def __init__(self, field: ComposedField, shape: torch.Size, dtype: torch.dtype) -> None:
+        self.x = torch.zeros(shape, dtype=dtype).share_memory_()
+        self.out = torch.zeros(shape, dtype=dtype).share_memory_()
+        ctx = mp.get_context("fork")
+        self.conn, child = ctx.Pipe()
+        # a weak reference: the process object keeps its arguments, and a strong one would keep
+        # the field (which holds this object) alive; in the child the fork's copy stays alive
+        self.proc = ctx.Process(target=_serve_temporal, name="gfc-temporal-score", daemon=True,
+                                args=(weakref.ref(field), child, self.conn, self.x, self.out,
+                                      os.getpid()))
+        self.proc.start()
+        child.close()
+        self.pending = False
+        self._stop = weakref.finalize(self, _stop_process, self.proc, self.conn)
+
+    def submit(self, xf: torch.Tensor, sigma: float) -> None:
+        self.x.copy_(xf)
+        self.conn.send(float(sigma))
+        self.pending = True
+
+    def result(self) -> torch.Tensor:
+        try:
+            err = self.conn.recv()
+        except (EOFError, OSError) as exc:
+            self.proc.join(1.0)
+            raise SamplingError(f"the temporal-score process ended unexpectedly (exit code "
+                                f"{self.proc.exitcode})") from exc
+        finally:
+            self.pending = False
+        if err is not None:
+            raise SamplingError(f"the temporal score failed in its process:\n{err}")
+        return self.out.clone()
+
+    def close(self) -> None:
+        self._stop()
+
+
+def _stop_process(proc: Any, conn: Connection) -> None:
+    try:
+        conn.send(None)
+    except (OSError, ValueError):
+        pass
+    conn.close()
+    proc.join(2.0)
+    if proc.is_alive():
+        proc.terminate()
+        proc.join(2.0)
+
+
+def _serve_temporal(field_ref: weakref.ref[ComposedField], conn: Connection,
+                    parent_end: Connection, x: torch.Tensor, out: torch.Tensor, parent: int
+                    ) -> None:
+    """The child's loop: σ in, ``field.temporal_score(x, σ)`` into ``out``, None (or the
+    error's traceback) back; None in (or the pipe closed, or the parent gone) ends it."""
+    field = field_ref()
+    assert field is not None
+    parent_end.close()                      # so that the parent's exit closes the pipe
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # Ctrl-C is the parent's to handle
+    torch.set_num_threads(1)
+    while True:
+        if not conn.poll(1.0):
+            if os.getppid() != parent:
+                return
+            continue
+        try:
+            sigma = conn.recv()
+        except (EOFError, OSError):
+            return
+        if sigma is None:
+            return
+        try:
+            with torch.no_grad():
+                out.copy_(field.temporal_score(x, sigma))
+            conn.send(None)
+        except Exception:
+            conn.send(traceback.format_exc())
 
 
 def _in_thread(fn: Any, *args: Any) -> Any:

@@ -29,15 +29,16 @@ class SampleResult:
 def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler: str = "mcmc",
                 seed: int = 0, schedule: NoiseSchedule = DEFAULT_SCHEDULE, compensate: bool = True,
                 progress: bool = False, dtype: torch.dtype = torch.float32,
-                denoise: bool = False, overlap: bool = True, **sampler_options: Any
+                denoise: bool = False, overlap: bool | str = True, **sampler_options: Any
                 ) -> SampleResult:
     """Draw ``n`` candidate plans. Same seed, same samples.
 
     The samplers stop at σ_min, so samples carry noise of that level (σ_min = 0.01 is 5 mm in
     positions). ``denoise`` adds one last step to σ = 0 with the composed score
     (x + σ_min² ∇log p, Tweedie's estimate): what a plan to be executed wants. Off by default,
-    so that samples follow the composed law at σ_min. ``overlap``: the temporal score in a
-    second thread beside the spatial one (:class:`ComposedField`; the same samples).
+    so that samples follow the composed law at σ_min. ``overlap``: where the temporal score
+    runs beside the spatial one (:data:`gfc.compose.field.Overlap`; True is ``auto``: a forked
+    child process where possible, else a second thread). Every mode gives the same samples.
     """
     if sampler not in SAMPLERS:
         raise GFCError(f"unknown sampler {sampler!r} (choose from {', '.join(SAMPLERS)})")
@@ -55,14 +56,17 @@ def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler
     bar = tqdm(total=steps + (1 if sampler == "mcmc" else 0), desc=f"sample ({sampler})",
                disable=not progress, leave=False)
     t0 = time.perf_counter()
-    with torch.no_grad():  # not inference_mode: spatial factors take autograd gradients
-        x = SAMPLERS[sampler](field, x, sigmas, generator=gen, progress=bar.update,
-                              **sampler_options)
-        if denoise:
-            s_min = float(sigmas[-1])
-            x = x + s_min**2 * field(x, s_min)
+    try:
+        with torch.no_grad():  # not inference_mode: spatial factors take autograd gradients
+            x = SAMPLERS[sampler](field, x, sigmas, generator=gen, progress=bar.update,
+                                  **sampler_options)
+            if denoise:
+                s_min = float(sigmas[-1])
+                x = x + s_min**2 * field(x, s_min)
+    finally:
+        field.close()
+        bar.close()
     seconds = time.perf_counter() - t0
-    bar.close()
     samples = layout.split(x)
     bad = [name for name, a in samples.items() if not np.isfinite(a).all()]
     if bad:
