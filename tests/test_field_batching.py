@@ -212,3 +212,19 @@ def test_overlap_modes_are_checked() -> None:
         torch.set_num_threads(before)
     with pytest.raises(GFCError, match="unknown overlap mode 'fast'"):
         resolve_overlap("fast")
+
+
+def test_an_error_beside_the_child_process_stops_it_quietly(hammer_nail, one_thread, capfd
+                                                            ) -> None:  # type: ignore
+    """The spatial score failing while the child computes: the error reaches the caller, the
+    child is stopped, and it prints nothing (its answer to a closed pipe is dropped)."""
+    field = ComposedField(hammer_nail, overlap="process")
+
+    def broken(xf: torch.Tensor, sigma: float, **kw: object) -> torch.Tensor:
+        raise RuntimeError("spatial exploded")
+
+    field.spatial_score = broken  # type: ignore[method-assign]
+    with pytest.raises(RuntimeError, match="spatial exploded"), torch.no_grad():
+        field(torch.zeros(2, hammer_nail.free_dim), 0.1)
+    assert field._worker is None and not mp.active_children()
+    assert capfd.readouterr().err == ""

@@ -225,7 +225,7 @@ class ComposedField:
     manager, or when the field is garbage-collected)."""
 
     def __init__(self, layout: Layout, *, obs_noise: torch.Tensor | None = None,
-                 stack_models: bool = True, overlap: bool | str = True) -> None:
+                 stack_models: bool = True, overlap: bool | Overlap = True) -> None:
         self.layout = layout
         self.obs_noise = obs_noise   # (N, O) fixed standard-normal draw, or None for clean values
         self.evaluations = 0
@@ -432,13 +432,11 @@ class _TemporalProcess:
                                       os.getpid()))
         self.proc.start()
         child.close()
-        self.pending = False
         self._stop = weakref.finalize(self, _stop_process, self.proc, self.conn)
 
     def submit(self, xf: torch.Tensor, sigma: float) -> None:
         self.x.copy_(xf)
         self.conn.send(float(sigma))
-        self.pending = True
 
     def result(self) -> torch.Tensor:
         try:
@@ -447,8 +445,6 @@ class _TemporalProcess:
             self.proc.join(1.0)
             raise SamplingError(f"the temporal-score process ended unexpectedly (exit code "
                                 f"{self.proc.exitcode})") from exc
-        finally:
-            self.pending = False
         if err is not None:
             raise SamplingError(f"the temporal score failed in its process:\n{err}")
         return self.out.clone()
@@ -493,9 +489,13 @@ def _serve_temporal(field_ref: weakref.ref[ComposedField], conn: Connection,
         try:
             with torch.no_grad():
                 out.copy_(field.temporal_score(x, sigma))
-            conn.send(None)
+            answer = None
         except Exception:
-            conn.send(traceback.format_exc())
+            answer = traceback.format_exc()
+        try:
+            conn.send(answer)
+        except OSError:                     # the parent stopped listening (closed the field)
+            return
 
 
 def _in_thread(fn: Any, *args: Any) -> Any:

@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from gfc.compose.field import ComposedField
+from gfc.compose.field import ComposedField, Overlap
 from gfc.compose.samplers import SAMPLERS
 from gfc.diffusion.schedule import DEFAULT_SCHEDULE, NoiseSchedule
 from gfc.errors import GFCError, SamplingError
@@ -29,7 +29,7 @@ class SampleResult:
 def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler: str = "mcmc",
                 seed: int = 0, schedule: NoiseSchedule = DEFAULT_SCHEDULE, compensate: bool = True,
                 progress: bool = False, dtype: torch.dtype = torch.float32,
-                denoise: bool = False, overlap: bool | str = True, **sampler_options: Any
+                denoise: bool = False, overlap: bool | Overlap = True, **sampler_options: Any
                 ) -> SampleResult:
     """Draw ``n`` candidate plans. Same seed, same samples.
 
