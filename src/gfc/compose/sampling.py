@@ -64,9 +64,9 @@ def sample_plan(graph: FactorGraph | Layout, n: int, *, steps: int = 50, sampler
                 s_min = float(sigmas[-1])
                 x = x + s_min**2 * field(x, s_min)
     finally:
-        field.close()
+        field.close()                  # its child process, if one ran: part of the sampler
+        seconds = time.perf_counter() - t0
         bar.close()
-    seconds = time.perf_counter() - t0
     samples = layout.split(x)
     bad = [name for name, a in samples.items() if not np.isfinite(a).all()]
     if bad:
