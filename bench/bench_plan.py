@@ -43,7 +43,6 @@ def main() -> None:
                     help="only these columns (default: all; the mcmc ones take most of the time)")
     args = ap.parse_args()
     settings = [s for s in SETTINGS if s[0] in args.settings]
-    widths = {"ode": 7, "sde": 7, "sde-thread": 10, "sde-serial": 10, "mcmc": 11, "mcmc-low": 10}
     names = task_names()
     unknown = sorted(set(args.tasks or ()) - set(names))
     if unknown:
@@ -53,10 +52,10 @@ def main() -> None:
     print(f"{args.candidates} candidates, 50 steps, {args.threads} intra-op thread(s); median of "
           f"{args.repeats}, the settings in alternation (sampler wall time, models loaded, "
           f"graph compiled)")
-    heads = {"mcmc": "mcmc(200) s"}
+    heads = {label: "mcmc(200) s" if label == "mcmc" else f"{label} s" for label, _, _ in settings}
+    widths = {label: max(7, len(head)) for label, head in heads.items()}
     print(f"{'task':16s} {'skills':>6s} {'models':>6s} {'free dims':>9s} "
-          + " ".join(f"{heads.get(label, label + ' s'):>{widths[label]}s}"
-                     for label, _, _ in settings))
+          + " ".join(f"{heads[label]:>{widths[label]}s}" for label, _, _ in settings))
     for name in args.tasks or names:
         task = load_task(task_path(name))
         try:

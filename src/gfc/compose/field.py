@@ -19,7 +19,7 @@ import traceback
 import weakref
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import torch
 
@@ -33,7 +33,7 @@ from gfc.graph.core import Layout, ModelGroup, SpatialTerm
 #: other; ``auto`` is ``process`` where :func:`process_overlap_unavailable` finds nothing
 #: against it, else ``thread``. All give the same composed score to the bit.
 Overlap = Literal["auto", "process", "thread", "off"]
-OVERLAP_MODES: tuple[str, ...] = ("auto", "process", "thread", "off")
+OVERLAP_MODES: tuple[str, ...] = get_args(Overlap)
 
 
 def annealed_weight(weight: float, sigma: float, n_nodes: int) -> float:
@@ -199,8 +199,7 @@ def resolve_overlap(overlap: bool | str) -> str:
     """``overlap`` (a mode of :data:`OVERLAP_MODES`, or True for ``auto``, False for ``off``)
     -> the mode that will run: ``process``, ``thread`` or ``off``. Asking for ``process``
     where it is unavailable is an error that says why."""
-    mode = {True: "auto", False: "off"}.get(overlap, overlap) if isinstance(overlap, bool) \
-        else overlap
+    mode = ("auto" if overlap else "off") if isinstance(overlap, bool) else overlap
     if mode not in OVERLAP_MODES:
         raise GFCError(f"unknown overlap mode {overlap!r} (choose from "
                        f"{', '.join(OVERLAP_MODES)})")
