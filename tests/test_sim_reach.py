@@ -71,3 +71,26 @@ def test_build_reach_cli_writes_a_loadable_map(tmp_path: Path, monkeypatch, caps
     assert "cells reached" in capsys.readouterr().out
     m = reach.load_reach_map(out)
     assert np.array_equal(m.counts > 0, reach.build_reach_map(samples=200_000).counts > 0)
+
+
+def test_numerical_ik_agrees_with_pybullets_ik(kin):
+    """solvable_BE against the executors' IK (pybullet, 100 restarts) on random gripper poses
+    in front of the arm: the same answer for every pose; poses the arm was put in are
+    solvable, and poses in reached cells of the map are not all solvable (why it exists)."""
+    rng = np.random.default_rng(3)
+    n = 40
+    P = rng.uniform((0.1, -0.8, -0.1), (0.9, 0.8, 0.8), (n, 3))
+    quats = rng.normal(size=(n, 4))
+    X = np.stack([gm.make(P[i], gm.quat_to_matrix(quats[i] / np.linalg.norm(quats[i])))
+                  for i in range(n)])
+    ours = reach.solvable_BE(X)
+    theirs = np.array([kin.ik(x, rng=np.random.default_rng(i)) is not None
+                       for i, x in enumerate(X)])
+    assert 0.2 < theirs.mean() < 0.8           # a mix of both answers
+    assert np.array_equal(ours, theirs)
+    assert (reach.reachable_BE(X) & ~ours).any()
+    q = rng.uniform(Q_LOW + 0.05, Q_HIGH - 0.05, (20, 7))
+    assert reach.solvable_BE(reach.fk_BE(q)).all()
+    assert reach.solvable_BE(reach.fk_BE(q)[:3].reshape(3, 4, 4)).shape == (3,)
+    assert not reach.solvable_BE(gm.make((1.3, 0.0, 0.3)))
+    assert reach.solvable_BE(np.zeros((0, 4, 4))).shape == (0,)

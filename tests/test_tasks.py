@@ -568,15 +568,17 @@ def test_projection_moves_read_only_nodes_only_when_asked() -> None:
 
 def test_ranking_checks_gripper_poses_against_the_reach_map() -> None:
     """Every gripper pose near its arm's home pose passes; a hand-over grasp that puts the
-    receiving gripper 1.4 m from its arm fails, in that candidate only."""
+    receiving gripper 1.4 m from its arm fails, in that candidate only; so does one in a cell
+    the map reached but without IK (the map leaves out the roll and is coarse)."""
     from gfc.eval.planner import grippers_reachable
     from gfc.sim.arm import HOME_Q
-    from gfc.sim.reach import fk_BE
+    from gfc.sim.reach import fk_BE, reachable_BE, solvable_BE
+    from gfc.skills.motion import APPROACH, backed_off
 
     task = load_task(task_path("hammer_place"))
     ct = compile_task(task, make_task_scene(task.scene, 0), StubLibrary())
     home = {a: np.asarray(X, dtype=float) @ fk_BE(HOME_Q) for a, X in ct.scene.arm_bases.items()}
-    samples = {n: np.zeros((2, ct.graph.nodes[n].dim)) for n in ct.graph.nodes
+    samples = {n: np.zeros((3, ct.graph.nodes[n].dim)) for n in ct.graph.nodes
                if ct.graph.nodes[n].observed is None}
     for n in samples:
         if samples[n].shape[1] == 9:
@@ -593,14 +595,23 @@ def test_ranking_checks_gripper_poses_against_the_reach_map() -> None:
                 samples[b.action][:] = gm.pose_to_vec9(X_WE)
             if "effect_ee" in b.nodes and b.nodes["effect_ee"] in samples:
                 samples[b.nodes["effect_ee"]][:] = gm.pose_to_vec9(X_WE)
-    assert grippers_reachable(ct, samples).tolist() == [True, True]
+    assert grippers_reachable(ct, samples).tolist() == [True, True, True]
     reg = next(b for bs in ct.bindings for b in bs if b.call.skill == "regrasp")
     X_WO = ct.node_pose(reg.nodes["pre_obj"], samples)[1]
     X_B = np.asarray(ct.scene.arm_bases[reg.call.arm], dtype=float)
     far = home[reg.call.arm].copy()                       # same rotation, 1.4 m out in B
     far[:3, 3] = (X_B @ np.array([1.4, 0.0, 0.3, 1.0]))[:3]
     samples[str(reg.action)][1] = gm.pose_to_vec9(gm.inverse(X_WO) @ far)
-    assert grippers_reachable(ct, samples).tolist() == [True, False]
+    # a random pose in front of the arm whose cell the map reached (and its pre-grasp's),
+    # without IK
+    rng = np.random.default_rng(0)
+    tries = (gm.make(rng.uniform((0.2, -0.6, 0.0), (0.8, 0.6, 0.6)),
+                     gm.quat_to_matrix(q / np.linalg.norm(q)))
+             for q in rng.normal(size=(200, 4)))
+    no_ik = next(X for X in tries if reachable_BE(X) and not solvable_BE(X)
+                 and reachable_BE(backed_off(X, APPROACH)))
+    samples[str(reg.action)][2] = gm.pose_to_vec9(gm.inverse(X_WO) @ X_B @ no_ik)
+    assert grippers_reachable(ct, samples).tolist() == [True, False, False]
 
 
 def test_reseat_moves_a_placement_out_of_a_box() -> None:

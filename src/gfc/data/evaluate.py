@@ -113,11 +113,12 @@ def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndar
                    kind: str) -> int:
     """The candidate grasp a hand-over executes, by geometry alone (as the planner's checks
     judge it): the first whose open gripper keeps clear of the giver's, whose wrist the
-    receiver reaches, whose grasp and pre-grasp lie in the receiver's reachability map
-    (:mod:`gfc.sim.reach`) and which closes on the object (``grasp_clear``, as at a Pick);
+    receiver reaches, whose grasp and pre-grasp have IK for the receiver
+    (:func:`gfc.sim.reach.ik_reachable_BE`) and which closes on the object (``grasp_clear``,
+    as at a Pick);
     failing that, the first such one that may not close on it, the first clear one within
     the wrist's reach, the first clear one, the first."""
-    from gfc.sim.reach import reachable_BE
+    from gfc.sim.reach import ik_reachable_BE
     from gfc.skills.motion import APPROACH, backed_off
     from gfc.skills.regrasp import grippers_clear
     from gfc.tasks.compile import energy_met, grasp_clear, wrist_within_reach
@@ -128,7 +129,7 @@ def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndar
     X_BW = gm.inverse(X_WB)
     reach = [i for i in clear if wrist_within_reach(X_BW @ X_WE[i])]
     X_BE = X_BW @ X_WE
-    mapped = reachable_BE(X_BE) & reachable_BE(backed_off(X_BE, APPROACH))
+    mapped = ik_reachable_BE(X_BE) & ik_reachable_BE(backed_off(X_BE, APPROACH))
     in_map = [i for i in reach if mapped[i]]
     holds = grasp_clear(kind)
     closing = [i for i in in_map if energy_met(holds, G[i])]
@@ -137,13 +138,14 @@ def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndar
 
 def in_reach(X_WB: Array, *X_WE: Array) -> bool:
     """Whether the arm reaches each of these gripper poses: the wrist within reach (the
-    planner's WithinReach, :func:`gfc.tasks.compile.wrist_within_reach`) and the pose in
-    the arm's reachability map (:mod:`gfc.sim.reach`, which the planner does not use)."""
-    from gfc.sim.reach import reachable_BE
+    planner's WithinReach, :func:`gfc.tasks.compile.wrist_within_reach`), the pose in the
+    arm's reachability map and with IK there (:func:`gfc.sim.reach.ik_reachable_BE`, as
+    the planner's ranking checks it)."""
+    from gfc.sim.reach import ik_reachable_BE
     from gfc.tasks.compile import wrist_within_reach
 
     X_BE = gm.inverse(X_WB) @ np.stack(X_WE)
-    return all(wrist_within_reach(X) for X in X_BE) and bool(np.all(reachable_BE(X_BE)))
+    return all(wrist_within_reach(X) for X in X_BE) and bool(np.all(ik_reachable_BE(X_BE)))
 
 
 def pick_clear(world: Any, arm: str, obj: str, X_OG: Array) -> tuple[bool, bool]:

@@ -201,11 +201,14 @@ def placements_clear(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> 
 
 
 def grippers_reachable(compiled: CompiledTask, samples: dict[str, np.ndarray]) -> np.ndarray:
-    """(N,) bool: every gripper pose the executors will ask IK for lies in a cell of its
-    arm's reachability map (:mod:`gfc.sim.reach`; kinematics only, no simulator): a Pick's or
-    ReGrasp's grasp on the object node it reads and its pre-grasp stand-off, a Move's target,
-    a Place's release pose (its gripper node) and the pre-place pose above it."""
-    from gfc.sim.reach import reachable_BE
+    """(N,) bool: every gripper pose the executors will ask IK for has IK on its arm's
+    kinematics (:func:`gfc.sim.reach.ik_reachable_BE`: a reached cell of the reachability
+    map, then numerical IK; no simulator): a Pick's or ReGrasp's grasp on the object node it
+    reads and its pre-grasp stand-off, a Move's target, a Place's release pose (its gripper
+    node) and the pre-place pose above it. The map alone leaves out the roll about the
+    approach axis and is coarse: about one in seven of 300 random poses in its reached cells
+    had no IK."""
+    from gfc.sim.reach import ik_reachable_BE
     from gfc.skills.motion import APPROACH, backed_off
     from gfc.skills.place import PRE_PLACE
 
@@ -230,7 +233,7 @@ def grippers_reachable(compiled: CompiledTask, samples: dict[str, np.ndarray]) -
                 pre[:, 2, 3] += PRE_PLACE
                 poses = [X_WE, pre]
             for X in poses:
-                ok &= reachable_BE(X_BW @ X)
+                ok[ok] = ik_reachable_BE((X_BW @ X)[ok])
     return ok
 
 

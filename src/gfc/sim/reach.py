@@ -64,6 +64,103 @@ def fk_BE(q: Array) -> Array:
     return T @ X_7E
 
 
+def joint_frames_BE(q: Array) -> tuple[Array, Array]:
+    """The frames of joints 1-7 in B (..., 7, 4, 4): joint i turns about its frame's z axis,
+    through its origin (modified DH); and X_BE (..., 4, 4), as :func:`fk_BE`."""
+    q = np.asarray(q, dtype=float)
+    T = np.broadcast_to(np.eye(4), (*q.shape[:-1], 4, 4)).copy()
+    frames = []
+    for i, (a, d, alpha) in enumerate(PANDA_MDH):
+        T = T @ _mdh(a, d, alpha, q[..., i])
+        frames.append(T)
+    X_7E = _mdh(0.0, FLANGE_D, 0.0, np.zeros(1))[0] @ _rz(HAND_YAW) @ _tz(E_OFFSET)
+    return np.stack(frames, axis=-3), T @ X_7E
+
+
+def _rotation_log(R: Array) -> Array:
+    """The rotation vectors (..., 3) of rotation matrices (..., 3, 3)."""
+    w = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
+                  R[..., 1, 0] - R[..., 0, 1]], axis=-1) / 2
+    s = np.linalg.norm(w, axis=-1)
+    c = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0)
+    angle = np.arctan2(s, c)
+    small = s < 1e-9
+    out = w * np.where(small, 1.0, angle / np.where(small, 1.0, s))[..., None]
+    # near a half turn the skew part vanishes: take the axis from R + I's largest column
+    near_pi = small & (c < 0)
+    if np.any(near_pi):
+        B = (R[near_pi] + np.eye(3)) / 2
+        k = np.argmax(np.einsum("nii->ni", B), axis=-1)
+        axis = B[np.arange(len(k)), :, k]
+        axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
+        out[near_pi] = axis * np.pi
+    return out
+
+
+#: the numerical IK of :func:`solvable_BE`: restarts (the first from the executors' home
+#: configuration), damped least-squares iterations per restart, the damping, and the
+#: tolerances the executors accept (gfc.sim.arm: 1 mm, 0.01 rad)
+IK_SEEDS = 24
+IK_ITERS = 120
+IK_DAMPING = 0.05
+IK_POS_TOL = 1e-3
+IK_ROT_TOL = 1e-2
+
+
+def solvable_BE(X_BE: Array, seeds: int = IK_SEEDS, iters: int = IK_ITERS,
+                seed: int = 0) -> Array:
+    """Whether each gripper pose X_BE (..., 4, 4) has a joint configuration inside the limits
+    (less the executors' margin) that reaches it within the executors' tolerances: damped
+    least-squares IK on the Panda's kinematics in numpy, from the home configuration and
+    ``seeds - 1`` random ones (seeded). Kinematics only: no collisions, no simulator."""
+    from gfc.sim.arm import HOME_Q
+
+    X_BE = np.asarray(X_BE, dtype=float)
+    shape = X_BE.shape[:-2]
+    X = X_BE.reshape(-1, 4, 4)
+    n = X.shape[0]
+    found = np.zeros(n, dtype=bool)
+    if n == 0:
+        return found.reshape(shape)
+    lo, hi = Q_LOW + Q_MARGIN, Q_HIGH - Q_MARGIN
+    rng = np.random.default_rng(seed)
+    q0 = np.concatenate([np.clip(HOME_Q, lo, hi)[None],
+                         rng.uniform(lo, hi, (max(seeds - 1, 0), 7))])
+    # every pose starts from every seed at once; a pose leaves the batch once solved
+    idx = np.repeat(np.arange(n), len(q0))
+    q = np.tile(q0, (n, 1))
+    target = X[idx]
+    lam2 = IK_DAMPING ** 2
+    for _ in range(iters):
+        frames, E = joint_frames_BE(q)
+        dp = target[:, :3, 3] - E[:, :3, 3]
+        dr = _rotation_log(target[:, :3, :3] @ np.swapaxes(E[:, :3, :3], -1, -2))
+        ok = (np.linalg.norm(dp, axis=-1) < IK_POS_TOL) & (np.linalg.norm(dr, axis=-1)
+                                                           < IK_ROT_TOL)
+        if np.any(ok):
+            found[idx[ok]] = True
+        keep = ~found[idx]
+        if not np.any(keep):
+            break
+        q, target, idx = q[keep], target[keep], idx[keep]
+        frames, E, dp, dr = frames[keep], E[keep], dp[keep], dr[keep]
+        z = frames[..., :3, 2]                                   # (m, 7, 3) joint axes
+        r = E[:, None, :3, 3] - frames[..., :3, 3]               # joint to E
+        J = np.concatenate([np.cross(z, r), z], axis=-1).swapaxes(-1, -2)  # (m, 6, 7)
+        e = np.concatenate([dp, dr], axis=-1)[..., None]
+        JJt = J @ J.swapaxes(-1, -2) + lam2 * np.eye(6)
+        dq = (J.swapaxes(-1, -2) @ np.linalg.solve(JJt, e))[..., 0]
+        q = np.clip(q + dq, lo, hi)
+    else:
+        _, E = joint_frames_BE(q)
+        dp = target[:, :3, 3] - E[:, :3, 3]
+        dr = _rotation_log(target[:, :3, :3] @ np.swapaxes(E[:, :3, :3], -1, -2))
+        ok = (np.linalg.norm(dp, axis=-1) < IK_POS_TOL) & (np.linalg.norm(dr, axis=-1)
+                                                           < IK_ROT_TOL)
+        found[idx[ok]] = True
+    return found.reshape(shape)
+
+
 def _mdh(a: float, d: float, alpha: float, theta: Array) -> Array:
     ct, st = np.cos(theta), np.sin(theta)
     ca, sa = np.cos(alpha), np.sin(alpha)
@@ -197,3 +294,12 @@ def reach_map() -> ReachMap:
 def reachable_BE(X_BE: Array) -> Array:
     """Whether each gripper pose (in its arm's base frame) lies in a cell the arm reaches."""
     return reach_map().reachable(X_BE)
+
+
+def ik_reachable_BE(X_BE: Array) -> Array:
+    """Whether each gripper pose lies in a reached cell of the map and has IK
+    (:func:`solvable_BE`); the map first, which spares the IK its clearly unreachable poses."""
+    X_BE = np.asarray(X_BE, dtype=float)
+    ok = np.array(reachable_BE(X_BE), dtype=bool)
+    ok[ok] = solvable_BE(X_BE[ok])
+    return ok
