@@ -229,6 +229,26 @@ def test_place_sets_the_object_down_as_it_sits_in_the_fingers_now(cube_world):
     assert abs(d) < 0.05, d
 
 
+def test_a_move_with_the_plans_grasp_puts_the_object_where_the_plan_has_it(cube_world):
+    # the plan's grasp is 0.2 rad (about the gripper's axis) and 1 cm off the cube's pose in
+    # the fingers now, as an object that turned in the fingers since the plan's grasp: aimed
+    # by the plan's grasp, the cube arrives where the plan has it (X_WE X_EO); aimed by the
+    # hand pose alone, 0.2 rad off it
+    from gfc.skills.place import in_hand
+
+    w = cube_world
+    assert Pick.execute(w, "left", "cube", CUBE_TOP).ok
+    X_EO_plan = gm.make((0.01, 0.0, 0.0), gm.rot_z(0.2)) @ in_hand(w, "left", "cube")
+    X_BE = gm.make((0.45, 0.0, 0.3), gm.rot_z(0.4) @ gm.rot_x(np.pi))
+    X_WE = w.X_WB["left"] @ X_BE
+    assert Move.execute(w, "left", X_BE, X_EO_plan).ok
+    dp, dr = gm.pose_distance(w.object_pose("cube"), X_WE @ X_EO_plan)
+    assert dp < 0.01 and dr < 0.05, (dp, dr)
+    assert Move.execute(w, "left", X_BE).ok
+    dp, dr = gm.pose_distance(w.object_pose("cube"), X_WE @ X_EO_plan)
+    assert dr > 0.15, dr
+
+
 def test_eval_skills_pick_candidates_by_geometry(cube_world):
     """eval-skills' Pick choice, by the planner's Pick factors alone: a grasp from above is
     clear and reached; one with its fingers beside the cube (nothing between them), one from

@@ -60,7 +60,8 @@ def params_of(b: StepBinding, action: np.ndarray, world: World) -> Any:
     return X
 
 
-def _execute_call(world: World, b: StepBinding, sample: dict[str, np.ndarray]) -> SkillOutcome:
+def _execute_call(world: World, b: StepBinding, sample: dict[str, np.ndarray],
+                  compiled: CompiledTask | None = None) -> SkillOutcome:
     from gfc.skills.move import Move
     from gfc.skills.pick import Pick
     from gfc.skills.place import Place
@@ -76,7 +77,9 @@ def _execute_call(world: World, b: StepBinding, sample: dict[str, np.ndarray]) -
     if c.skill == "place":
         return Place.execute(world, c.arm, c_args["obj"], c_args["target"], p)
     if c.skill == "move":
-        return Move.execute(world, c.arm, p)
+        # aimed so that the held object arrives where the plan has it (hand_target)
+        grasps = _planned_grasps(compiled, [b], sample) if compiled is not None else None
+        return Move.execute(world, c.arm, p, None if grasps is None else grasps[c.arm])
     if c.skill == "regrasp":
         return ReGrasp.execute(world, c.arm, c_args["obj"], p)
     if c.skill == "push":
@@ -114,13 +117,14 @@ def _execute_step(world: World, bs: list[StepBinding], sample: dict[str, np.ndar
                                                   params_of(b, sample[b.action], world))
                                      for b in bs})
     if len(bs) == 2 and skills == {"move"}:
-        # a carry reads its targets with the grasps the plan assumed, not the measured ones
+        # a carry reads its targets with the grasps the plan assumed, not the measured ones;
+        # two objects: each hand aimed so that its object arrives where the plan has it
         grasps = _planned_grasps(compiled, bs, sample) if compiled is not None else None
         return Move.execute_parallel(world, {b.call.arm: params_of(b, sample[b.action], world)
                                              for b in bs}, X_EO=grasps)
     out = None
     for b in bs:
-        out = _execute_call(world, b, sample)
+        out = _execute_call(world, b, sample, compiled)
         if not out.ok:
             return out
     assert out is not None

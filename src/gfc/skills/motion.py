@@ -225,12 +225,20 @@ def symmetric_grasp(world: World, arm: str, X_WG: Array) -> tuple[Array, bool]:
     return X_WG, False
 
 
-def hand_target(world: World, arm: str, X_WE: Array) -> Array:
-    """The hand pose to command for a planned hand pose X_WE: half a turn about the approach
-    axis if the hand holds its object so turned (Held.flipped), which puts the object where
-    the plan has it."""
+def hand_target(world: World, arm: str, X_WE: Array, X_EO: Array | None = None) -> Array:
+    """The hand pose to command for a planned hand pose X_WE, so that the held object goes
+    where the plan has it. With the plan's grasp ``X_EO`` (the object in the gripper's frame
+    as the plan has it), the hand is aimed by the object's pose in the fingers now, as Place
+    aims: X_WE X_EO inv(X_EO now); an object that turned or slid in the fingers since the
+    grasp still arrives at X_WE X_EO. Without it: half a turn about the approach axis if the
+    hand holds its object so turned (Held.flipped)."""
     h = world.held[arm]
-    return X_WE @ HALF_TURN if h is not None and h.flipped else X_WE
+    if h is None:
+        return X_WE
+    if X_EO is not None:
+        X_EO_now = gm.inverse(world.ee_pose(arm)) @ world.object_pose(h.obj)
+        return X_WE @ np.asarray(X_EO, dtype=float) @ gm.inverse(X_EO_now)
+    return X_WE @ HALF_TURN if h.flipped else X_WE
 
 
 def open_gripper(world: World, arm: str) -> None:

@@ -42,9 +42,12 @@ class Move(Skill):
     )
 
     @staticmethod
-    def execute(world: World, arm: str, X_BE: Array) -> SkillOutcome:
+    def execute(world: World, arm: str, X_BE: Array, X_EO: Array | None = None) -> SkillOutcome:
+        """Move to X_BE; with the plan's grasp ``X_EO``, the hand aimed so that the held
+        object arrives where the plan has it (:func:`gfc.skills.motion.hand_target`)."""
         def body() -> str:
-            X_WE = hand_target(world, arm, world.X_WB[arm] @ np.asarray(X_BE, dtype=float))
+            X_WE = hand_target(world, arm, world.X_WB[arm] @ np.asarray(X_BE, dtype=float),
+                               X_EO)
             query = world.query((arm,))
             reach(world, arm, X_WE, query, "move")
             check_holding(world, arm)
@@ -76,7 +79,9 @@ class Move(Skill):
         Both arms holding one object carry it rigidly: each target, read with its arm's grasp
         (``X_EO``: the object in the gripper frame — the grasps a plan assumed — or, if not
         given, the grasps as measured now), implies an object goal; the two must agree, and
-        the object is carried there with the grasps the hands actually hold.
+        the object is carried there with the grasps the hands actually hold. Two arms holding
+        two objects (or one) move one after the other, each hand aimed by its plan's grasp
+        where ``X_EO`` has one (:func:`gfc.skills.motion.hand_target`).
         """
         def body() -> str:
             arms = tuple(targets)
@@ -84,9 +89,10 @@ class Move(Skill):
             objs = {a: world.held[a].obj for a in arms if world.held[a] is not None}  # type: ignore
             shared = len(arms) == 2 and len(objs) == 2 and len(set(objs.values())) == 1
             if not shared or X_EO is None:
-                # a hand holding its object half a turn round is commanded so turned
-                # (hand_target); the plan's own grasps (X_EO) read its hand poses as planned
-                X_WE = {a: hand_target(world, a, X) for a, X in X_WE.items()}
+                # each hand aimed so that its object arrives where the plan has it, by the
+                # plan's grasps and the objects' poses in the fingers now (hand_target)
+                X_WE = {a: hand_target(world, a, X, None if X_EO is None else X_EO.get(a))
+                        for a, X in X_WE.items()}
             if not shared:
                 # independent: one after the other, each avoiding the other's current pose
                 serial_moves(world, X_WE)
