@@ -233,7 +233,8 @@ def test_a_move_with_the_plans_grasp_puts_the_object_where_the_plan_has_it(cube_
     # the plan's grasp is 0.2 rad (about the gripper's axis) and 1 cm off the cube's pose in
     # the fingers now, as an object that turned in the fingers since the plan's grasp: aimed
     # by the plan's grasp, the cube arrives where the plan has it (X_WE X_EO); aimed by the
-    # hand pose alone, 0.2 rad off it
+    # hand pose alone, 0.2 rad off it, until aimed again
+    from gfc.skills.motion import reaim
     from gfc.skills.place import in_hand
 
     w = cube_world
@@ -247,6 +248,10 @@ def test_a_move_with_the_plans_grasp_puts_the_object_where_the_plan_has_it(cube_
     assert Move.execute(w, "left", X_BE).ok
     dp, dr = gm.pose_distance(w.object_pose("cube"), X_WE @ X_EO_plan)
     assert dr > 0.15, dr
+    # arrived off (as an object that turned in the fingers on the way): aimed again, once
+    reaim(w, "left", X_WE, X_EO_plan, "move")
+    dp, dr = gm.pose_distance(w.object_pose("cube"), X_WE @ X_EO_plan)
+    assert dp < 0.01 and dr < 0.05, (dp, dr)
 
 
 def test_eval_skills_pick_candidates_by_geometry(cube_world):

@@ -241,6 +241,31 @@ def hand_target(world: World, arm: str, X_WE: Array, X_EO: Array | None = None) 
     return X_WE @ HALF_TURN if h.flipped else X_WE
 
 
+#: a Move aimed by the plan's grasp aims again, once, where its object arrived further than
+#: this from where the plan has it: it turned or slid in the fingers on the way (m, rad)
+REAIM_POS_TOL = 0.004
+REAIM_ROT_TOL = 0.03
+
+
+def reaim(world: World, arm: str, X_WE: Array, X_EO: Array | None, what: str) -> None:
+    """After a Move to the planned hand pose X_WE, aimed by the plan's grasp ``X_EO``
+    (:func:`hand_target`): where the held object lies further than REAIM_POS_TOL /
+    REAIM_ROT_TOL from X_WE X_EO, the hand is aimed again by the object's pose in the fingers
+    now and moved there. A correction that finds no IK or no path leaves the arm where it
+    arrived (nothing moved): the Move's outcome is judged from there, as before."""
+    h = world.held[arm]
+    if h is None or X_EO is None:
+        return
+    dp, dr = gm.pose_distance(world.object_pose(h.obj), X_WE @ np.asarray(X_EO, dtype=float))
+    if dp <= REAIM_POS_TOL and dr <= REAIM_ROT_TOL:
+        return
+    try:
+        reach(world, arm, hand_target(world, arm, X_WE, X_EO), world.query((arm,)),
+              f"{what} (aimed again)")
+    except Failure:
+        pass
+
+
 def open_gripper(world: World, arm: str) -> None:
     world.set_gripper(arm, FINGER_OPEN, steps=120)
 

@@ -24,7 +24,7 @@ from gfc.skills.base import (
     fail3,
     run_guarded,
 )
-from gfc.skills.motion import _first_that_moves, check_holding, hand_target, reach
+from gfc.skills.motion import _first_that_moves, check_holding, hand_target, reach, reaim
 
 RIGID_POS_TOL = 0.01
 RIGID_ROT_TOL = 0.05
@@ -44,12 +44,14 @@ class Move(Skill):
     @staticmethod
     def execute(world: World, arm: str, X_BE: Array, X_EO: Array | None = None) -> SkillOutcome:
         """Move to X_BE; with the plan's grasp ``X_EO``, the hand aimed so that the held
-        object arrives where the plan has it (:func:`gfc.skills.motion.hand_target`)."""
+        object arrives where the plan has it (:func:`gfc.skills.motion.hand_target`), and
+        aimed once more where it arrived off (:func:`gfc.skills.motion.reaim`)."""
         def body() -> str:
-            X_WE = hand_target(world, arm, world.X_WB[arm] @ np.asarray(X_BE, dtype=float),
-                               X_EO)
+            X_WE_plan = world.X_WB[arm] @ np.asarray(X_BE, dtype=float)
+            X_WE = hand_target(world, arm, X_WE_plan, X_EO)
             query = world.query((arm,))
             reach(world, arm, X_WE, query, "move")
+            reaim(world, arm, X_WE_plan, X_EO, "move")
             check_holding(world, arm)
             return ""
 
@@ -88,6 +90,7 @@ class Move(Skill):
             X_WE = {a: world.X_WB[a] @ np.asarray(X, dtype=float) for a, X in targets.items()}
             objs = {a: world.held[a].obj for a in arms if world.held[a] is not None}  # type: ignore
             shared = len(arms) == 2 and len(objs) == 2 and len(set(objs.values())) == 1
+            X_WE_plan = dict(X_WE)
             if not shared or X_EO is None:
                 # each hand aimed so that its object arrives where the plan has it, by the
                 # plan's grasps and the objects' poses in the fingers now (hand_target)
@@ -96,6 +99,9 @@ class Move(Skill):
             if not shared:
                 # independent: one after the other, each avoiding the other's current pose
                 serial_moves(world, X_WE)
+                for a in arms:
+                    reaim(world, a, X_WE_plan[a], None if X_EO is None else X_EO.get(a),
+                          f"{a} move")
                 return ""
             a0, a1 = arms
             h0, h1 = world.held[a0], world.held[a1]
