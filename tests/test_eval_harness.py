@@ -32,6 +32,12 @@ class ScriptedPlanner:
         good[actions["move"]] = gm.pose_to_vec9(HANDOVER_X_WO @ HAMMER_NEAR_HEAD)
         good[actions["regrasp"]] = gm.pose_to_vec9(HAMMER_TAIL)
         good[actions["place"]] = gm.pose_to_vec9(gm.make((0.079, 0.0, 0.02)))
+        # the hammer in the left hand before the move, as the pick leaves it: a Move reads
+        # the plan's grasp from these nodes
+        move = next(b for step in ct.bindings for b in step if b.call.skill == "move")
+        X_WO = scene.object("hammer").X_WO
+        good[move.nodes["pre_obj"]] = gm.pose_to_vec9(X_WO)
+        good[move.nodes["pre_ee"]] = gm.pose_to_vec9(X_WO @ HAMMER_NEAR_HEAD)
         bad = dict(good)
         bad[actions["pick"]] = gm.pose_to_vec9(gm.make((0, 0, 0.5)) @ HAMMER_NEAR_HEAD)
         cands = [Candidate(0, 1, 0.5, bad), Candidate(1, 0, 1.0, good)]
