@@ -102,6 +102,37 @@ def test_hand_over_grasps_keep_each_hand_on_its_own_arms_side() -> None:
     np.testing.assert_allclose(cost(-0.10), ((0.06 + 0.10) / 0.5) ** 2, rtol=1e-6)
 
 
+def test_strike_keeps_the_striking_hand_on_its_own_arms_side() -> None:
+    """Hammer Nail's strike ties the nail-holding (left) gripper and the striking (right) one
+    as the carries leave them: free when the left one is 5 cm or more towards the left arm's
+    base, the squared shortfall otherwise (the hammer held from the left arm's side came down
+    on its elbow)."""
+    import torch
+
+    from gfc.compose.spatial import AheadAlong
+    from gfc.tasks.compile import CONSTRAINT_WEIGHT, STRIKE_SIDE_MARGIN
+
+    task = load_task(task_path("hammer_nail"))
+    scene = make_task_scene(task.scene, 0)
+    ct = compile_task(task, scene, StubLibrary())
+    (f,) = [f for f in ct.graph.spatial if isinstance(f.energy, AheadAlong)]
+    carry = ct.bindings[8]
+    ee = {b.call.arm: b.nodes["effect_ee"] for b in carry}
+    assert f.name == "strike from its own side (right) @10"
+    assert f.nodes == (ee["left"], ee["right"]) and f.weight == CONSTRAINT_WEIGHT
+    assert STRIKE_SIDE_MARGIN == 0.05
+
+    def cost(lead: float) -> float:
+        """The left gripper ``lead`` m further left (+y, towards its base) than the right."""
+        X_L, X_R = gm.make((0.5, -0.2 + lead, 0.2)), gm.make((0.4, -0.2, 0.35))
+        x = np.concatenate([gm.pose_to_vec9(X) for X in (X_L, X_R)])
+        return float(f.energy.energy(torch.tensor(x[None]))[0])
+
+    assert cost(0.2) == 0.0 == cost(0.051)
+    assert 0.0 < cost(0.02) < cost(-0.15)
+    np.testing.assert_allclose(cost(-0.15), ((0.05 + 0.15) / 0.5) ** 2, rtol=1e-6)
+
+
 def test_hammer_nail_graph_matches_the_design_example() -> None:
     task = load_task(task_path("hammer_nail"))
     g = compile_task(task, make_task_scene("hammer_nail", 0), StubLibrary()).graph

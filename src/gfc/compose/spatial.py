@@ -660,6 +660,26 @@ class Uncrossed(_PoseEnergy):
         return ((_t(self.margin, pa) - along).clamp_min(0.0) / POS_SCALE) ** 2
 
 
+class AheadAlong(_PoseEnergy):
+    """Two poses in W (nodes A, B): A's position at least ``margin`` further than B's along
+    the world direction ``axis``: the squared shortfall. Two grippers, each on its own arm's
+    side: a hammer held from the far side of the nail that the other arm holds comes down on
+    that arm's forearm."""
+
+    n_nodes = 2
+    row_params = ("axis", "margin")
+
+    def __init__(self, axis: Sequence[float], margin: float) -> None:
+        super().__init__()
+        self.axis = tuple(float(v) for v in axis)
+        self.margin = float(margin)
+
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        (pa, _), (pb, _) = poses
+        along = (_t(self.axis, pa) * (pa - pb)).sum(-1)
+        return ((_t(self.margin, pa) - along).clamp_min(0.0) / POS_SCALE) ** 2
+
+
 class _GripperBoxesHeight(_PoseEnergy):
     """The gripper's boxes (centre, half extents axis-aligned in E) against a height and a
     margin: what GripperAbove and GraspBelow share."""

@@ -23,6 +23,7 @@ import numpy as np
 from gfc import geometry as gm
 from gfc.compose.analytic import QuadraticEnergy
 from gfc.compose.spatial import (
+    AheadAlong,
     ClearOfColumn,
     FootprintInside,
     FootprintsApart,
@@ -111,6 +112,9 @@ PICK_ABOVE_MARGIN = 0.005
 #: pre-condition; the wrist, 20 cm behind the grasp, is left to the gripper's clearance of the
 #: hammer: with it, a side grasp on the nail had a 1 cm band between the table and the top)
 STRUCK_BELOW_MARGIN = 0.0
+#: m the hand holding a struck object keeps further towards its own arm than the striking
+#: hand (gfc.compose.spatial.AheadAlong)
+STRIKE_SIDE_MARGIN = 0.05
 #: the shoulder (joint 2's axis) in the arm's base; the wrist, 0.21 m behind the grasp frame
 #: along its approach axis; and the farthest the wrist gets from the shoulder. In the collected
 #: data (3955 successful gripper poses of every Pick, Place and Move model) the grasp frame
@@ -730,6 +734,16 @@ class _Builder:
                         f"{struck} held below its top ({arm}) @{c.step}", (grasp,),
                         GraspBelow((HAND_BOX_E, *FINGER_BOXES_E), top, STRUCK_BELOW_MARGIN),
                         CW))
+                if held == struck and arm != c.arm:
+                    # and the striking hand on its own arm's side of the holding hand:
+                    # replayed Hammer Nail misses had the hammer, held from the holding
+                    # arm's side, come down on that arm's elbow, for every configuration of
+                    # it that holds the nail there
+                    away = self.leftwards() if arm == "left" else -self.leftwards()
+                    self.graph.spatial.append(SpatialFactor(
+                        f"strike from its own side ({c.arm}) @{c.step}",
+                        (self.cur[f"ee({arm})"], self.cur[f"ee({c.arm})"]),
+                        AheadAlong(away, STRIKE_SIDE_MARGIN), CW))
             self.add_energy(f"strike aligned @{c.step}", strike_aligned(),
                             (self.cur[c.args["obj"]], self.cur[c.args["tool"]]), CW)
             self.add_energy(f"nail over brick @{c.step}", nail_over_brick(),
