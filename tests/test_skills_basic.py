@@ -252,6 +252,11 @@ def test_a_move_with_the_plans_grasp_puts_the_object_where_the_plan_has_it(cube_
     reaim(w, "left", X_WE, X_EO_plan, "move")
     dp, dr = gm.pose_distance(w.object_pose("cube"), X_WE @ X_EO_plan)
     assert dp < 0.01 and dr < 0.05, (dp, dr)
+    # a plan's grasp whose aimed hand pose has no IK (1 m off): the plan's hand pose instead
+    far = gm.make((0.0, 0.0, 1.0)) @ in_hand(w, "left", "cube")
+    assert Move.execute(w, "left", X_BE, far).ok
+    dp, dr = gm.pose_distance(w.ee_pose("left"), X_WE)
+    assert dp < 0.01 and dr < 0.05, (dp, dr)
 
 
 def test_eval_skills_pick_candidates_by_geometry(cube_world):

@@ -230,15 +230,22 @@ def hand_target(world: World, arm: str, X_WE: Array, X_EO: Array | None = None) 
     where the plan has it. With the plan's grasp ``X_EO`` (the object in the gripper's frame
     as the plan has it), the hand is aimed by the object's pose in the fingers now, as Place
     aims: X_WE X_EO inv(X_EO now); an object that turned or slid in the fingers since the
-    grasp still arrives at X_WE X_EO. Without it: half a turn about the approach axis if the
-    hand holds its object so turned (Held.flipped)."""
+    grasp still arrives at X_WE X_EO, unless that hand pose has no IK. Without it, or
+    without IK for it: X_WE, turned half a turn about the approach axis if the hand holds
+    its object so turned (Held.flipped). Aimed without this fallback, the two carries to
+    Hammer Nail's strike lacked IK 14 times in 71 executions (40 trials), against 7 in 66
+    unaimed."""
     h = world.held[arm]
     if h is None:
         return X_WE
+    plain = X_WE @ HALF_TURN if h.flipped else X_WE
     if X_EO is not None:
         X_EO_now = gm.inverse(world.ee_pose(arm)) @ world.object_pose(h.obj)
-        return X_WE @ np.asarray(X_EO, dtype=float) @ gm.inverse(X_EO_now)
-    return X_WE @ HALF_TURN if h.flipped else X_WE
+        aimed = X_WE @ np.asarray(X_EO, dtype=float) @ gm.inverse(X_EO_now)
+        # where the aimed pose has no IK at all, the plan's hand pose (turned as above)
+        if world.ik(arm, aimed) is not None:
+            return aimed
+    return plain
 
 
 #: a Move aimed by the plan's grasp aims again, once, where its object arrived further than
