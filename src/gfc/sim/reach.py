@@ -131,14 +131,20 @@ def solvable_BE(X_BE: Array, seeds: int = IK_SEEDS, iters: int = IK_ITERS,
     q = np.tile(q0, (n, 1))
     target = X[idx]
     lam2 = IK_DAMPING ** 2
-    for _ in range(iters):
+
+    def errors(q: Array, target: Array) -> tuple[Array, Array, Array, Array]:
         frames, E = joint_frames_BE(q)
         dp = target[:, :3, 3] - E[:, :3, 3]
         dr = _rotation_log(target[:, :3, :3] @ np.swapaxes(E[:, :3, :3], -1, -2))
-        ok = (np.linalg.norm(dp, axis=-1) < IK_POS_TOL) & (np.linalg.norm(dr, axis=-1)
-                                                           < IK_ROT_TOL)
-        if np.any(ok):
-            found[idx[ok]] = True
+        return frames, E, dp, dr
+
+    def met(dp: Array, dr: Array) -> Array:
+        return (np.linalg.norm(dp, axis=-1) < IK_POS_TOL) & \
+            (np.linalg.norm(dr, axis=-1) < IK_ROT_TOL)
+
+    for _ in range(iters):
+        frames, E, dp, dr = errors(q, target)
+        found[idx[met(dp, dr)]] = True
         keep = ~found[idx]
         if not np.any(keep):
             break
@@ -152,12 +158,8 @@ def solvable_BE(X_BE: Array, seeds: int = IK_SEEDS, iters: int = IK_ITERS,
         dq = (J.swapaxes(-1, -2) @ np.linalg.solve(JJt, e))[..., 0]
         q = np.clip(q + dq, lo, hi)
     else:
-        _, E = joint_frames_BE(q)
-        dp = target[:, :3, 3] - E[:, :3, 3]
-        dr = _rotation_log(target[:, :3, :3] @ np.swapaxes(E[:, :3, :3], -1, -2))
-        ok = (np.linalg.norm(dp, axis=-1) < IK_POS_TOL) & (np.linalg.norm(dr, axis=-1)
-                                                           < IK_ROT_TOL)
-        found[idx[ok]] = True
+        _, _, dp, dr = errors(q, target)
+        found[idx[met(dp, dr)]] = True
     return found.reshape(shape)
 
 
