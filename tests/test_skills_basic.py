@@ -303,3 +303,28 @@ def test_a_symmetric_pick_leaves_joint_7_room_and_the_moves_turn_with_it():
         assert dp < 0.015 and dr < 0.06, (dp, dr)
     finally:
         w.close()
+
+
+def test_reaim_passes_on_a_slip_and_keeps_quiet_where_nothing_moved(cube_world, monkeypatch):
+    # the correction's own failures: no path (nothing moved) leaves the Move as it was; a
+    # slip on the way (Type 3) is an outcome and reaches the caller
+    from gfc.skills import motion
+    from gfc.skills.base import Failure, fail2, fail3
+
+    w = cube_world
+    assert Pick.execute(w, "left", "cube", CUBE_TOP).ok
+    X_WE = w.ee_pose("left")
+    off = gm.make((0.0, 0.0, 0.0), gm.rot_z(0.2)) @ gm.inverse(X_WE) \
+        @ w.object_pose("cube")
+
+    def no_path(*a, **k):
+        raise fail2("motion to the move pose: no path")
+
+    def slips(*a, **k):
+        raise fail3("cube slipped in the left gripper")
+
+    monkeypatch.setattr(motion, "reach", no_path)
+    motion.reaim(w, "left", X_WE, off, "move")
+    monkeypatch.setattr(motion, "reach", slips)
+    with pytest.raises(Failure, match="slipped"):
+        motion.reaim(w, "left", X_WE, off, "move")

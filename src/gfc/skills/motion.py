@@ -259,7 +259,8 @@ def reaim(world: World, arm: str, X_WE: Array, X_EO: Array | None, what: str) ->
     (:func:`hand_target`): where the held object lies further than REAIM_POS_TOL /
     REAIM_ROT_TOL from X_WE X_EO, the hand is aimed again by the object's pose in the fingers
     now and moved there. A correction that finds no IK or no path leaves the arm where it
-    arrived (nothing moved): the Move's outcome is judged from there, as before."""
+    arrived (nothing moved): the Move's outcome is judged from there, as before; a slip on
+    the way (Type 3) is the Move's outcome."""
     h = world.held[arm]
     if h is None or X_EO is None:
         return
@@ -269,8 +270,9 @@ def reaim(world: World, arm: str, X_WE: Array, X_EO: Array | None, what: str) ->
     try:
         reach(world, arm, hand_target(world, arm, X_WE, X_EO), world.query((arm,)),
               f"{what} (aimed again)")
-    except Failure:
-        pass
+    except Failure as exc:
+        if exc.status == Status.TYPE3:      # the object slipped on the way: an outcome
+            raise
 
 
 def open_gripper(world: World, arm: str) -> None:
