@@ -640,44 +640,47 @@ def part_boxes_O(kind: object) -> list[tuple[object, tuple[float, float, float]]
     return out
 
 
-class Uncrossed(_PoseEnergy):
+class _AheadAlong(_PoseEnergy):
+    """What AheadAlong and Uncrossed share: a world displacement A - B that must reach
+    ``margin`` along the world direction ``axis``, and its squared shortfall."""
+
+    row_params = ("axis", "margin")
+
+    def __init__(self, axis: Sequence[float], margin: float) -> None:
+        super().__init__()
+        self.axis = tuple(float(v) for v in axis)
+        self.margin = float(margin)
+
+    def shortfall(self, d_W: torch.Tensor) -> torch.Tensor:
+        """The squared shortfall of world displacements A - B (N, 3) along the axis."""
+        along = (_t(self.axis, d_W) * d_W).sum(-1)
+        return ((_t(self.margin, d_W) - along).clamp_min(0.0) / POS_SCALE) ** 2
+
+
+class Uncrossed(_AheadAlong):
     """Two grasps on one object (nodes: the object X_WO, grasp A, grasp B, both X_OG) in the
     order of the arms holding them: A's grasp frame at least ``margin`` further than B's
     along the world direction ``axis`` (from B's arm to A's): the squared shortfall. Two
     arms that reach across each other to grasp a pot collide at the elbows."""
 
     n_nodes = 3
-    row_params = ("axis", "margin")
-
-    def __init__(self, axis: Sequence[float], margin: float) -> None:
-        super().__init__()
-        self.axis = tuple(float(v) for v in axis)
-        self.margin = float(margin)
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:
         (_, R), (pa, _), (pb, _) = poses
-        along = (_t(self.axis, pa) * _rotate(R, pa - pb)).sum(-1)     # world frame
-        return ((_t(self.margin, pa) - along).clamp_min(0.0) / POS_SCALE) ** 2
+        return self.shortfall(_rotate(R, pa - pb))                    # in the world frame
 
 
-class AheadAlong(_PoseEnergy):
+class AheadAlong(_AheadAlong):
     """Two poses in W (nodes A, B): A's position at least ``margin`` further than B's along
     the world direction ``axis``: the squared shortfall. Two grippers, each on its own arm's
     side: a hammer held from the far side of the nail that the other arm holds comes down on
     that arm's forearm."""
 
     n_nodes = 2
-    row_params = ("axis", "margin")
-
-    def __init__(self, axis: Sequence[float], margin: float) -> None:
-        super().__init__()
-        self.axis = tuple(float(v) for v in axis)
-        self.margin = float(margin)
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:
         (pa, _), (pb, _) = poses
-        along = (_t(self.axis, pa) * (pa - pb)).sum(-1)
-        return ((_t(self.margin, pa) - along).clamp_min(0.0) / POS_SCALE) ** 2
+        return self.shortfall(pa - pb)
 
 
 class _GripperBoxesHeight(_PoseEnergy):

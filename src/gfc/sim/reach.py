@@ -22,9 +22,10 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from gfc.geometry import Array
-from gfc.sim.arm import Q_HIGH, Q_LOW, Q_MARGIN
+from gfc.sim.arm import HOME_Q, Q_HIGH, Q_LOW, Q_MARGIN
 
 #: modified DH of joints 1-7 and the flange: (a_{i-1}, d_i, alpha_{i-1})
 PANDA_MDH = (
@@ -77,26 +78,6 @@ def joint_frames_BE(q: Array) -> tuple[Array, Array]:
     return np.stack(frames, axis=-3), T @ X_7E
 
 
-def _rotation_log(R: Array) -> Array:
-    """The rotation vectors (..., 3) of rotation matrices (..., 3, 3)."""
-    w = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
-                  R[..., 1, 0] - R[..., 0, 1]], axis=-1) / 2
-    s = np.linalg.norm(w, axis=-1)
-    c = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0)
-    angle = np.arctan2(s, c)
-    small = s < 1e-9
-    out = w * np.where(small, 1.0, angle / np.where(small, 1.0, s))[..., None]
-    # near a half turn the skew part vanishes: take the axis from R + I's largest column
-    near_pi = small & (c < 0)
-    if np.any(near_pi):
-        B = (R[near_pi] + np.eye(3)) / 2
-        k = np.argmax(np.einsum("nii->ni", B), axis=-1)
-        axis = B[np.arange(len(k)), :, k]
-        axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
-        out[near_pi] = axis * np.pi
-    return out
-
-
 #: the numerical IK of :func:`solvable_BE`: restarts (the first from the executors' home
 #: configuration), damped least-squares iterations per restart, the damping, and the
 #: tolerances the executors accept (gfc.sim.arm: 1 mm, 0.01 rad)
@@ -113,8 +94,6 @@ def solvable_BE(X_BE: Array, seeds: int = IK_SEEDS, iters: int = IK_ITERS,
     (less the executors' margin) that reaches it within the executors' tolerances: damped
     least-squares IK on the Panda's kinematics in numpy, from the home configuration and
     ``seeds - 1`` random ones (seeded). Kinematics only: no collisions, no simulator."""
-    from gfc.sim.arm import HOME_Q
-
     X_BE = np.asarray(X_BE, dtype=float)
     shape = X_BE.shape[:-2]
     X = X_BE.reshape(-1, 4, 4)
@@ -135,7 +114,8 @@ def solvable_BE(X_BE: Array, seeds: int = IK_SEEDS, iters: int = IK_ITERS,
     def errors(q: Array, target: Array) -> tuple[Array, Array, Array, Array]:
         frames, E = joint_frames_BE(q)
         dp = target[:, :3, 3] - E[:, :3, 3]
-        dr = _rotation_log(target[:, :3, :3] @ np.swapaxes(E[:, :3, :3], -1, -2))
+        dr = Rotation.from_matrix(target[:, :3, :3] @ np.swapaxes(E[:, :3, :3], -1, -2)
+                                  ).as_rotvec()
         return frames, E, dp, dr
 
     def met(dp: Array, dr: Array) -> Array:
