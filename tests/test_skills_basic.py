@@ -328,3 +328,71 @@ def test_reaim_passes_on_a_slip_and_keeps_quiet_where_nothing_moved(cube_world, 
     monkeypatch.setattr(motion, "reach", slips)
     with pytest.raises(Failure, match="slipped"):
         motion.reaim(w, "left", X_WE, off, "move")
+
+
+def test_half_turn_kinds_map_onto_themselves():
+    # ObjectKind.half_turn: the kind's parts (in O) are the same boxes after half a turn
+    # about O's z axis; the hammer's and the mug's are not
+    from gfc.compose.spatial import part_boxes_O
+    from gfc.sim.objects import KINDS
+    from gfc.skills.place import HALF_TURN_O
+
+    def boxes(kind, turn):
+        return sorted((tuple(np.round(gm.position(turn @ X), 6)), tuple(h))
+                      for X, h in part_boxes_O(kind))
+
+    flagged = [k for k in KINDS.values() if k.half_turn]
+    assert {k.name for k in flagged} >= {"lid", "cube", "nail"}
+    for k in flagged:
+        assert boxes(k, HALF_TURN_O) == boxes(k, np.eye(4)), k.name
+    for name in ("hammer", "mug_pink"):
+        assert boxes(KINDS[name], HALF_TURN_O) != boxes(KINDS[name], np.eye(4)), name
+
+
+def test_place_sets_a_half_turn_object_down_turned_where_the_planned_one_has_no_ik(
+        cube_world, monkeypatch):
+    # the release pose as planned is refused (as one without IK): the cube, which half a turn
+    # maps onto itself, is set down so turned, the hand half a turn away; a kind without that
+    # symmetry, and a cube refused both ways, fail with the planned placement's reason
+    import dataclasses
+
+    from gfc.sim.objects import KINDS
+    from gfc.skills import place
+    from gfc.skills.base import fail1
+
+    w = cube_world
+    assert Pick.execute(w, "left", "cube", CUBE_TOP).ok
+    X_TO = gm.make((0.40, 0.30, 0.0235), gm.rot_z(0.3))
+    X_WE_plain = X_TO @ gm.inverse(place.in_hand(w, "left", "cube"))
+    real = place.solve_target
+    refused = []
+
+    def refuse_plain(world, arm, X_WE, query, what, q_seed=None):
+        if gm.pose_distance(X_WE, X_WE_plain)[0] < 1e-6 and \
+                gm.pose_distance(X_WE, X_WE_plain)[1] < 1e-6:
+            refused.append(what)
+            raise fail1(f"no IK for the {what} pose")
+        return real(world, arm, X_WE, query, what, q_seed)
+
+    monkeypatch.setattr(place, "solve_target", refuse_plain)
+    X_WO, q = place.place_pose(w, "left", "cube", "table", X_TO)
+    assert refused == ["place"] and q is not None
+    assert np.allclose(X_WO, X_TO @ place.HALF_TURN_O)
+    # the hand half a turn about its approach axis from the planned one
+    X_WE = X_WO @ gm.inverse(place.in_hand(w, "left", "cube"))
+    assert gm.pose_distance(X_WE, X_WE_plain)[0] < 0.02
+    assert abs(gm.pose_distance(X_WE, X_WE_plain)[1] - np.pi) < 0.05
+    cube = KINDS["cube"]
+    monkeypatch.setitem(place.KINDS, "cube", dataclasses.replace(cube, half_turn=False))
+    with pytest.raises(place.Failure, match="no IK for the place pose"):
+        place.place_pose(w, "left", "cube", "table", X_TO)
+    monkeypatch.setitem(place.KINDS, "cube", cube)
+    monkeypatch.setattr(place, "solve_target",
+                        lambda *a, **k: (_ for _ in ()).throw(fail1("no IK for the place pose")))
+    with pytest.raises(place.Failure, match="no IK for the place pose"):
+        place.place_pose(w, "left", "cube", "table", X_TO)
+    # executed: the cube lands on the table, turned, with the planned one refused
+    monkeypatch.setattr(place, "solve_target", refuse_plain)
+    o = Place.execute(w, "left", "cube", "table", X_TO)
+    assert o.ok, o
+    assert gm.pose_distance(w.object_pose("cube"), X_TO @ place.HALF_TURN_O)[0] < 0.02

@@ -4,7 +4,9 @@ Parameters: X_TO, the object's pose in the target's support frame T (the table: 
 top at z = 0; a box: the centre of its floor's top face, see gfc.sim.predicates.support_frame).
 Execution: transit to 8 cm above the goal (or 4.8 or 2.4 cm where 8 cm cannot be reached),
 straight descent, open, straight retreat (shorter where the full one has no IK); success
-if the object then rests on the table / inside the box and is no longer held.
+if the object then rests on the table / inside the box and is no longer held. An object that
+half a turn about its z axis maps onto itself is set down so turned where the planned
+placement has no collision-free release pose (:func:`place_pose`).
 """
 
 from __future__ import annotations
@@ -16,9 +18,20 @@ import numpy as np
 from gfc import geometry as gm
 from gfc.geometry import Array
 from gfc.sim import predicates as pr
+from gfc.sim.objects import KINDS
 from gfc.sim.planning import Query, allow
 from gfc.sim.world import World
-from gfc.skills.base import ParamSpace, Skill, SkillOutcome, SkillSpec, fail1, fail3, run_guarded
+from gfc.skills.base import (
+    Failure,
+    ParamSpace,
+    Skill,
+    SkillOutcome,
+    SkillSpec,
+    Status,
+    fail1,
+    fail3,
+    run_guarded,
+)
 from gfc.skills.motion import (
     STANDOFF_FRACTIONS,
     backed_off,
@@ -82,7 +95,6 @@ def box_walls_O(box_kind: str) -> tuple[tuple[Array, tuple[float, float, float]]
     """A box kind's walls as oriented boxes in its frame (pose, half extents), its floor left
     out."""
     from gfc.compose.spatial import part_boxes_O
-    from gfc.sim.objects import KINDS
 
     kind = KINDS[box_kind]
     return tuple((np.asarray(X, dtype=float), h) for (X, h), part in
@@ -103,6 +115,36 @@ def gripper_clears_walls(X_WE: Array, box_kind: str, X_W_box: Array,
 
     walls_W = [(X_W_box @ X, h) for X, h in box_walls_O(box_kind)]
     return not gripper_meets(X_WE, hand_boxes_E(), walls_W, margin)
+
+
+#: half a turn about an object's own z axis (ObjectKind.half_turn)
+HALF_TURN_O = gm.make(np.zeros(3), gm.rot_z(np.pi))
+
+
+def place_pose(world: World, arm: str, obj: str, target: str,
+               X_WO: Array) -> tuple[Array, Array]:
+    """The placement to execute for the planned X_WO, and the IK solution of its release
+    pose. The hand goes where the object, as it sits in the fingers now, lands at X_WO. An
+    object that half a turn about its z axis maps onto itself (ObjectKind.half_turn: the lid,
+    the cube, the nail) is set down so turned where the placement as planned has no
+    collision-free release pose: the same placement, the hand half a turn away. A Pick that
+    closed on its grasp's half turn (gfc.skills.motion.symmetric_grasp) otherwise asks for
+    the half-turned hand here; the plan's own hand pose is the turned placement's. The
+    planned placement's failure is the outcome where neither has a solution."""
+    query = world.query((arm,), ((target, obj),))
+    X_WE = X_WO @ gm.inverse(in_hand(world, arm, obj))
+    try:
+        return X_WO, solve_target(world, arm, X_WE, query, "place")
+    except Failure as exc:
+        if exc.status == Status.TYPE3 or not KINDS[world.kinds[obj]].half_turn:
+            raise
+        X_turned = X_WO @ HALF_TURN_O
+        try:
+            q = solve_target(world, arm, X_turned @ gm.inverse(in_hand(world, arm, obj)),
+                             query, "place")
+        except Failure:
+            raise exc from None
+        return X_turned, q
 
 
 class Place(Skill):
@@ -131,10 +173,9 @@ class Place(Skill):
             # the hand goes where the object, as it sits in the fingers now, lands at X_TO:
             # a grasp turns a little in the fingers on the way (within the grip check's
             # tolerance), and a hand placed by the grasp as first closed sets the object
-            # down turned by as much
+            # down turned by as much; a half-turn object perhaps turned (place_pose)
+            X_WO, q_place = place_pose(world, arm, obj, target, X_WO)
             X_WE = X_WO @ gm.inverse(in_hand(world, arm, obj))
-            q_place = solve_target(world, arm, X_WE, world.query((arm,), ((target, obj),)),
-                                   "place")
             query = world.query((arm,))
             reach_standoff(world, arm, X_WE, PRE_PLACE, raised, query, "pre-place",
                            q_seed=q_place)
