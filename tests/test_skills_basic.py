@@ -396,3 +396,35 @@ def test_place_sets_a_half_turn_object_down_turned_where_the_planned_one_has_no_
     o = Place.execute(w, "left", "cube", "table", X_TO)
     assert o.ok, o
     assert gm.pose_distance(w.object_pose("cube"), X_TO @ place.HALF_TURN_O)[0] < 0.02
+
+
+def test_regrasp_turns_the_hand_half_a_turn_where_the_sampled_grasp_has_no_solution(
+        handover_world, monkeypatch):
+    # the re-grasp pose as sampled is refused (as one without IK): the receiving hand takes
+    # the same grasp with its fingers swapped, and the hand-over succeeds; refused both ways,
+    # the sampled pose's failure is the outcome
+    from gfc.skills import motion
+    from gfc.skills.base import fail1
+
+    w = handover_world
+    X_WG = w.object_pose("hammer") @ HAMMER_TAIL
+    real = motion.solve_target
+
+    def refuse_plain(world, arm, X_WE, query, what, q_seed=None):
+        dp, dr = gm.pose_distance(X_WE, X_WG)
+        if what == "re-grasp" and dp < 1e-6 and dr < 1e-6:
+            raise fail1("no IK for the re-grasp pose")
+        return real(world, arm, X_WE, query, what, q_seed)
+
+    monkeypatch.setattr(motion, "solve_target", lambda *a, **k: (_ for _ in ()).throw(
+        fail1("no IK for the re-grasp pose")))
+    o = ReGrasp.execute(w, "right", "hammer", HAMMER_TAIL)
+    assert o.status is Status.TYPE1 and "no IK for the re-grasp pose" in o.reason, o
+    assert w.held["left"] is not None and w.held["right"] is None
+    monkeypatch.setattr(motion, "solve_target", refuse_plain)
+    o = ReGrasp.execute(w, "right", "hammer", HAMMER_TAIL)
+    assert o.ok, o
+    assert w.held["right"].flipped and w.held["left"] is None
+    X_GE = gm.inverse(X_WG) @ w.ee_pose("right")       # the hand half a turn from X_WG
+    dp, dr = gm.pose_distance(X_GE, motion.HALF_TURN)
+    assert dp < 0.02 and dr < 0.1, (dp, dr)

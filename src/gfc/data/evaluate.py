@@ -114,12 +114,13 @@ def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndar
     """The candidate grasp a hand-over executes, by geometry alone (as the planner's checks
     judge it): the first whose open gripper keeps clear of the giver's, whose wrist the
     receiver reaches, whose grasp and pre-grasp have IK for the receiver
-    (:func:`gfc.sim.reach.ik_reachable_BE`) and which closes on the object (``grasp_clear``,
+    (:func:`gfc.sim.reach.ik_reachable_BE`), as sampled or turned half a turn about the
+    approach axis as the executor may turn them, and which closes on the object (``grasp_clear``,
     as at a Pick);
     failing that, the first such one that may not close on it, the first clear one within
     the wrist's reach, the first clear one, the first."""
     from gfc.sim.reach import ik_reachable_BE
-    from gfc.skills.motion import APPROACH, backed_off
+    from gfc.skills.motion import APPROACH, HALF_TURN, backed_off
     from gfc.skills.regrasp import grippers_clear
     from gfc.tasks.compile import energy_met, grasp_clear, wrist_within_reach
 
@@ -129,7 +130,11 @@ def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndar
     X_BW = gm.inverse(X_WB)
     reach = [i for i in clear if wrist_within_reach(X_BW @ X_WE[i])]
     X_BE = X_BW @ X_WE
-    mapped = ik_reachable_BE(X_BE) & ik_reachable_BE(backed_off(X_BE, APPROACH))
+    # the executor turns the hand half a turn where the grasp as sampled has no solution
+    # (gfc.skills.motion.solve_target_or_half_turn)
+    mapped = np.zeros(len(actions), dtype=bool)
+    for X in (X_BE, X_BE @ HALF_TURN):
+        mapped |= ik_reachable_BE(X) & ik_reachable_BE(backed_off(X, APPROACH))
     in_map = [i for i in reach if mapped[i]]
     holds = grasp_clear(kind)
     closing = [i for i in in_map if energy_met(holds, G[i])]

@@ -225,6 +225,26 @@ def symmetric_grasp(world: World, arm: str, X_WG: Array) -> tuple[Array, bool]:
     return X_WG, False
 
 
+def solve_target_or_half_turn(world: World, arm: str, X_WE: Array, query: Query,
+                              what: str) -> tuple[Array, Array, bool]:
+    """:func:`solve_target` for X_WE or, where it has no collision-free solution, for its
+    half turn about the approach axis (the same grasp, fingers swapped): the pose, its
+    solution and whether it is the half turn. The plain pose's failure is the outcome where
+    neither has a solution. ReGrasp uses it: unlike Pick's :func:`symmetric_grasp`, which
+    turns the hand wherever that leaves the last joint more room, only where the grasp as
+    sampled cannot be reached."""
+    try:
+        return X_WE, solve_target(world, arm, X_WE, query, what), False
+    except Failure as exc:
+        if exc.status == Status.TYPE3:
+            raise
+        X_flip = X_WE @ HALF_TURN
+        try:
+            return X_flip, solve_target(world, arm, X_flip, query, what), True
+        except Failure:
+            raise exc from None
+
+
 def hand_target(world: World, arm: str, X_WE: Array, X_EO: Array | None = None) -> Array:
     """The hand pose to command for a planned hand pose X_WE, so that the held object goes
     where the plan has it. With the plan's grasp ``X_EO`` (the object in the gripper's frame

@@ -8,7 +8,8 @@ skill separately too"), which is what the collector does (gfc.data.episodes, ``r
 
 Parameters: the new grasp X_OG in the object frame (as Pick). Execution: transit to a pre-grasp
 10 cm back along the approach axis (or 6 or 3 cm; the other arm and the object are obstacles),
-straight approach, close, the other arm opens and retreats 8 cm (or less) along its own
+straight approach (the grasp's half turn about the approach axis where the grasp as sampled has
+no collision-free IK solution), close, the other arm opens and retreats 8 cm (or less) along its own
 approach axis; success if the object then stays in the acting gripper.
 """
 
@@ -28,7 +29,7 @@ from gfc.skills.motion import (
     close_on,
     open_gripper,
     reach_standoff,
-    solve_target,
+    solve_target_or_half_turn,
     straight,
     straight_first,
 )
@@ -61,11 +62,12 @@ class ReGrasp(Skill):
                 raise fail1(f"{obj} is not held by the {giver} arm")
             X_WG = world.object_pose(obj) @ np.asarray(X_OG, dtype=float)
             query = world.query((arm,))
-            q_grasp = solve_target(world, arm, X_WG, query, "re-grasp")
+            X_WG, q_grasp, flipped = solve_target_or_half_turn(world, arm, X_WG, query,
+                                                               "re-grasp")
             reach_standoff(world, arm, X_WG, APPROACH, backed_off, query, "pre-re-grasp",
                            q_seed=q_grasp)
             straight(world, arm, X_WG, query, "re-grasp approach")
-            close_on(world, arm, obj)
+            close_on(world, arm, obj).flipped = flipped
             open_gripper(world, giver)
             world.held[giver] = None
             X_WE_giver = world.ee_pose(giver)
