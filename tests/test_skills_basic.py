@@ -428,3 +428,28 @@ def test_regrasp_turns_the_hand_half_a_turn_where_the_sampled_grasp_has_no_solut
     X_GE = gm.inverse(X_WG) @ w.ee_pose("right")       # the hand half a turn from X_WG
     dp, dr = gm.pose_distance(X_GE, motion.HALF_TURN)
     assert dp < 0.02 and dr < 0.1, (dp, dr)
+
+
+def test_a_symmetric_pick_takes_the_other_half_turn_where_its_choice_has_no_solution(
+        cube_world, monkeypatch):
+    from gfc.skills import motion
+    from gfc.skills.base import fail1
+
+    w = cube_world
+    grasp = top_grasp(0.0, np.pi / 4)
+    X_WG = w.object_pose("cube") @ grasp
+    X_first, flipped_first = motion.symmetric_grasp(w, "left", X_WG)
+    real = motion.solve_target
+
+    def refuse_first(world, arm, X_WE, query, what, q_seed=None):
+        dp, dr = gm.pose_distance(X_WE, X_first)
+        if what == "grasp" and dp < 1e-6 and dr < 1e-6:
+            raise fail1("no IK for the grasp pose")
+        return real(world, arm, X_WE, query, what, q_seed)
+
+    monkeypatch.setattr(motion, "solve_target", refuse_first)
+    o = Pick.execute(w, "left", "cube", grasp, symmetric=True)
+    assert o.ok, o
+    assert w.held["left"].flipped is (not flipped_first)
+    dp, dr = gm.pose_distance(gm.inverse(X_first) @ w.ee_pose("left"), motion.HALF_TURN)
+    assert dr < 0.1, dr

@@ -23,6 +23,7 @@ from gfc.skills.motion import (
     raised,
     reach_standoff,
     solve_target,
+    solve_target_or_half_turn,
     straight,
     symmetric_grasp,
 )
@@ -43,8 +44,9 @@ class Pick(Skill):
     def execute(world: World, arm: str, obj: str, X_OG: Array,
                 symmetric: bool = False) -> SkillOutcome:
         """``symmetric``: close the hand on X_OG or its half turn, whichever leaves the last
-        joint more room (motion.symmetric_grasp; a plan's executor does, the data collector
-        does not: its records are of the grasp commanded)."""
+        joint more room (motion.symmetric_grasp), or the other where that one has no
+        collision-free IK solution (a plan's executor does, the data collector does not: its
+        records are of the grasp commanded)."""
         def body() -> str:
             if world.held[arm] is not None:
                 raise fail1(f"{arm} arm already holds {world.held[arm].obj}")  # type: ignore
@@ -53,10 +55,16 @@ class Pick(Skill):
             X_WO0 = world.object_pose(obj)
             X_WG = X_WO0 @ np.asarray(X_OG, dtype=float)
             flipped = False
-            if symmetric:
-                X_WG, flipped = symmetric_grasp(world, arm, X_WG)
             query = world.query((arm,))
-            q_grasp = solve_target(world, arm, X_WG, query, "grasp")
+            if symmetric:
+                # the one with more room first; the other where it has no collision-free
+                # solution
+                X_WG, flipped = symmetric_grasp(world, arm, X_WG)
+                X_WG, q_grasp, turned = solve_target_or_half_turn(world, arm, X_WG, query,
+                                                                  "grasp")
+                flipped ^= turned
+            else:
+                q_grasp = solve_target(world, arm, X_WG, query, "grasp")
             reach_standoff(world, arm, X_WG, APPROACH, backed_off, query, "pre-grasp",
                            q_seed=q_grasp)
             straight(world, arm, X_WG, query, "approach")
