@@ -600,16 +600,18 @@ def test_projection_moves_read_only_nodes_only_when_asked() -> None:
 def test_ranking_checks_gripper_poses_against_the_reach_map() -> None:
     """Every gripper pose near its arm's home pose passes; a hand-over grasp that puts the
     receiving gripper 1.4 m from its arm fails, in that candidate only; so does one in a cell
-    the map reached but without IK (the map leaves out the roll and is coarse)."""
+    the map reached but without IK (the map leaves out the roll and is coarse), either as
+    sampled or turned half a turn about the approach axis; one without IK whose half turn
+    has IK passes (the executors take that turn)."""
     from gfc.eval.planner import grippers_reachable
     from gfc.sim.arm import HOME_Q
     from gfc.sim.reach import fk_BE, reachable_BE, solvable_BE
-    from gfc.skills.motion import APPROACH, backed_off
+    from gfc.skills.motion import APPROACH, HALF_TURN, backed_off
 
     task = load_task(task_path("hammer_place"))
     ct = compile_task(task, make_task_scene(task.scene, 0), StubLibrary())
     home = {a: np.asarray(X, dtype=float) @ fk_BE(HOME_Q) for a, X in ct.scene.arm_bases.items()}
-    samples = {n: np.zeros((3, ct.graph.nodes[n].dim)) for n in ct.graph.nodes
+    samples = {n: np.zeros((4, ct.graph.nodes[n].dim)) for n in ct.graph.nodes
                if ct.graph.nodes[n].observed is None}
     for n in samples:
         if samples[n].shape[1] == 9:
@@ -626,7 +628,7 @@ def test_ranking_checks_gripper_poses_against_the_reach_map() -> None:
                 samples[b.action][:] = gm.pose_to_vec9(X_WE)
             if "effect_ee" in b.nodes and b.nodes["effect_ee"] in samples:
                 samples[b.nodes["effect_ee"]][:] = gm.pose_to_vec9(X_WE)
-    assert grippers_reachable(ct, samples).tolist() == [True, True, True]
+    assert grippers_reachable(ct, samples).tolist() == [True, True, True, True]
     reg = next(b for bs in ct.bindings for b in bs if b.call.skill == "regrasp")
     X_WO = ct.node_pose(reg.nodes["pre_obj"], samples)[1]
     X_B = np.asarray(ct.scene.arm_bases[reg.call.arm], dtype=float)
@@ -636,13 +638,19 @@ def test_ranking_checks_gripper_poses_against_the_reach_map() -> None:
     # a random pose in front of the arm whose cell the map reached (and its pre-grasp's),
     # without IK
     rng = np.random.default_rng(0)
-    tries = (gm.make(rng.uniform((0.2, -0.6, 0.0), (0.8, 0.6, 0.6)),
+    tries = [gm.make(rng.uniform((0.2, -0.6, 0.0), (0.8, 0.6, 0.6)),
                      gm.quat_to_matrix(q / np.linalg.norm(q)))
-             for q in rng.normal(size=(200, 4)))
-    no_ik = next(X for X in tries if reachable_BE(X) and not solvable_BE(X)
-                 and reachable_BE(backed_off(X, APPROACH)))
+             for q in rng.normal(size=(400, 4))]
+    in_map = [X for X in tries if reachable_BE(X) and reachable_BE(backed_off(X, APPROACH))]
+    no_ik = next(X for X in in_map if not solvable_BE(X) and not solvable_BE(X @ HALF_TURN))
     samples[str(reg.action)][2] = gm.pose_to_vec9(gm.inverse(X_WO) @ X_B @ no_ik)
-    assert grippers_reachable(ct, samples).tolist() == [True, False, False]
+    # without IK as sampled; its half turn (and that one's pre-grasp) in the map with IK
+    turned = next(X for X in in_map if not solvable_BE(X) and reachable_BE(X @ HALF_TURN)
+                  and bool(solvable_BE(X @ HALF_TURN))
+                  and reachable_BE(backed_off(X @ HALF_TURN, APPROACH))
+                  and bool(solvable_BE(backed_off(X @ HALF_TURN, APPROACH))))
+    samples[str(reg.action)][3] = gm.pose_to_vec9(gm.inverse(X_WO) @ X_B @ turned)
+    assert grippers_reachable(ct, samples).tolist() == [True, False, False, True]
 
 
 def test_reseat_moves_a_placement_out_of_a_box() -> None:
