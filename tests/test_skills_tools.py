@@ -188,3 +188,43 @@ def test_a_nail_turned_about_its_shaft_is_still_held():
         h = w.held["left"]
         h.X_EO = h.X_EO @ gm.make((0, 0, 0), gm.rot_z(0.6))
         assert "slipped" in w.grip_check("left") and "axis" not in w.grip_check("left")
+
+
+def test_a_move_turns_the_nail_about_its_shaft_where_the_planned_hand_pose_has_no_solution(
+        monkeypatch):
+    """The plan's hand pose for the carried nail is refused (as one without a collision-free
+    IK solution): the Move puts the nail at the plan's pose turned about its shaft, its tip
+    and top where the plan has them; the hammer, which has no such axis, has no turned
+    poses."""
+    from gfc.skills import motion
+
+    with _strike_world() as w:
+        side = gm.make((0.0, 0.0, 0.0), gm.rot_y(np.pi / 2))
+        assert Pick.execute(w, "left", "nail", side).ok
+        X_EO = w.held["left"].X_EO
+        X_WO_plan = gm.make((0.45, 0.15, 0.25))
+        X_WE_plan = X_WO_plan @ gm.inverse(X_EO)
+        refused = motion.hand_target(w, "left", X_WE_plan, X_EO)
+        real = w.ik
+
+        def ik(arm, X_WE, query=None, q_seed=None, **kw):
+            if max(gm.pose_distance(X_WE, refused)) < 1e-6 or \
+                    max(gm.pose_distance(X_WE, X_WE_plan)) < 1e-6:
+                return None
+            return real(arm, X_WE, query, q_seed, **kw)
+
+        monkeypatch.setattr(w, "ik", ik)
+        plans = motion.spun_plans(w, "left", X_WE_plan, X_EO)
+        assert len(plans) == 1 + len(motion.SPIN_ANGLES)
+        o = Move.execute(w, "left", gm.inverse(w.X_WB["left"]) @ X_WE_plan, X_EO)
+        assert o.ok, o
+        X_WO = w.object_pose("nail")
+        for name in ("tip", "top"):
+            d = np.linalg.norm(pr.feature_point("nail", name, X_WO)
+                               - pr.feature_point("nail", name, X_WO_plan))
+            assert d < 0.01, (name, d)
+        assert gm.pose_distance(X_WO, X_WO_plan)[1] > 0.5      # turned about the shaft
+        X_BE_hammer = gm.inverse(w.X_WB["right"]) @ w.ee_pose("right")
+        X_BE_hammer[2, 3] += 0.1
+        target = w.X_WB["right"] @ X_BE_hammer
+        assert len(motion.spun_plans(w, "right", target)) == 1

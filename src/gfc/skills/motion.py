@@ -8,6 +8,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from gfc import geometry as gm
 from gfc.geometry import Array
@@ -266,6 +267,53 @@ def hand_target(world: World, arm: str, X_WE: Array, X_EO: Array | None = None) 
         if world.ik(arm, aimed) is not None:
             return aimed
     return plain
+
+
+#: turns (rad) about a held object's symmetry axis (ObjectKind.symmetry_axis) a Move may give
+#: the object where the plan's hand pose has no collision-free IK solution, nearest first; an
+#: object only half a turn maps onto itself (ObjectKind.half_turn) gets that turn alone
+SPIN_ANGLES = (np.pi / 4, -np.pi / 4, np.pi / 2, -np.pi / 2, 3 * np.pi / 4, -3 * np.pi / 4,
+               np.pi)
+
+
+def spun_plans(world: World, arm: str, X_WE: Array, X_EO: Array | None = None) -> list[Array]:
+    """The plan's hand pose X_WE, then the hand poses that put the held object at the plan's
+    pose for it turned about its symmetry axis by each of SPIN_ANGLES (half a turn about its
+    z axis alone for a half-turn kind; nothing more for the others). The object's pose is
+    read with the plan's grasp ``X_EO``, or the grasp as it sits now. A turn about the nail's
+    shaft changes nothing a skill or predicate reads of it: Strike aims at its axis."""
+    h = world.held[arm]
+    if h is None:
+        return [X_WE]
+    kind = KINDS[world.kinds[h.obj]]
+    if kind.symmetry_axis is not None:
+        axis, angles = np.asarray(kind.symmetry_axis, dtype=float), SPIN_ANGLES
+    elif kind.half_turn:
+        axis, angles = np.array([0.0, 0.0, 1.0]), (np.pi,)
+    else:
+        return [X_WE]
+    X_EO_ref = (gm.inverse(world.ee_pose(arm)) @ world.object_pose(h.obj) if X_EO is None
+                else np.asarray(X_EO, dtype=float))
+    X_WO = X_WE @ X_EO_ref
+    axis = axis / np.linalg.norm(axis)
+    return [X_WE] + [X_WO @ gm.make(np.zeros(3), Rotation.from_rotvec(axis * t).as_matrix())
+                     @ gm.inverse(X_EO_ref) for t in angles]
+
+
+def reach_held(world: World, arm: str, X_WE: Array, X_EO: Array | None, query: Query,
+               what: str) -> Array:
+    """Reach the plan's hand pose X_WE, aimed by the plan's grasp (:func:`hand_target`);
+    where that has no collision-free IK solution, the first of :func:`spun_plans` that has
+    one (the held object turned about its symmetry axis), else X_WE's failure. Returns the
+    plan pose reached, for :func:`reaim`."""
+    plans = spun_plans(world, arm, X_WE, X_EO)
+    chosen = plans[0]
+    if len(plans) > 1 and world.ik(arm, hand_target(world, arm, chosen, X_EO), query) is None:
+        chosen = next((X for X in plans[1:]
+                       if world.ik(arm, hand_target(world, arm, X, X_EO), query) is not None),
+                      plans[0])
+    reach(world, arm, hand_target(world, arm, chosen, X_EO), query, what)
+    return chosen
 
 
 #: a Move aimed by the plan's grasp aims again, once, where its object arrived further than

@@ -24,7 +24,7 @@ from gfc.skills.base import (
     fail3,
     run_guarded,
 )
-from gfc.skills.motion import _first_that_moves, check_holding, hand_target, reach, reaim
+from gfc.skills.motion import _first_that_moves, check_holding, hand_target, reach_held, reaim
 
 RIGID_POS_TOL = 0.01
 RIGID_ROT_TOL = 0.05
@@ -48,9 +48,7 @@ class Move(Skill):
         aimed once more where it arrived off (:func:`gfc.skills.motion.reaim`)."""
         def body() -> str:
             X_WE_plan = world.X_WB[arm] @ np.asarray(X_BE, dtype=float)
-            X_WE = hand_target(world, arm, X_WE_plan, X_EO)
-            query = world.query((arm,))
-            reach(world, arm, X_WE, query, "move")
+            X_WE_plan = reach_held(world, arm, X_WE_plan, X_EO, world.query((arm,)), "move")
             reaim(world, arm, X_WE_plan, X_EO, "move")
             check_holding(world, arm)
             return ""
@@ -90,19 +88,17 @@ class Move(Skill):
             X_WE = {a: world.X_WB[a] @ np.asarray(X, dtype=float) for a, X in targets.items()}
             objs = {a: world.held[a].obj for a in arms if world.held[a] is not None}  # type: ignore
             shared = len(arms) == 2 and len(objs) == 2 and len(set(objs.values())) == 1
-            X_WE_plan = dict(X_WE)
-            if not shared or X_EO is None:
+            if not shared:
+                # independent: one after the other, each avoiding the other's current pose,
                 # each hand aimed so that its object arrives where the plan has it, by the
                 # plan's grasps and the objects' poses in the fingers now (hand_target)
-                X_WE = {a: hand_target(world, a, X, None if X_EO is None else X_EO.get(a))
-                        for a, X in X_WE.items()}
-            if not shared:
-                # independent: one after the other, each avoiding the other's current pose
-                serial_moves(world, X_WE)
+                grasps = {a: None if X_EO is None else X_EO.get(a) for a in arms}
+                reached = serial_moves(world, X_WE, grasps)
                 for a in arms:
-                    reaim(world, a, X_WE_plan[a], None if X_EO is None else X_EO.get(a),
-                          f"{a} move")
+                    reaim(world, a, reached[a], grasps[a], f"{a} move")
                 return ""
+            if X_EO is None:
+                X_WE = {a: hand_target(world, a, X) for a, X in X_WE.items()}
             a0, a1 = arms
             h0, h1 = world.held[a0], world.held[a1]
             assert h0 is not None and h1 is not None
@@ -146,22 +142,29 @@ def serial_order(world: World, X_WE: dict[str, Array]) -> tuple[str, ...]:
         world.sync_planning()
 
 
-def serial_moves(world: World, X_WE: dict[str, Array]) -> None:
-    """Two independent Moves of one step, one after the other, in :func:`serial_order`. Where
-    the first arm cannot start (no IK, every IK solution in collision, no path: nothing has
-    moved), the other order is tried: the second arm first, then the first. If that fails too
-    before anything moved, the first order's failure is raised (``_first_that_moves``)."""
-    order = serial_order(world, X_WE)
-    started: list[str] = []
+def serial_moves(world: World, X_WE: dict[str, Array],
+                 X_EO: dict[str, Array | None] | None = None) -> dict[str, Array]:
+    """Two independent Moves of one step, one after the other, in :func:`serial_order`; each
+    to the plan's hand pose in ``X_WE``, aimed by the plan's grasp in ``X_EO`` and with the
+    held object turned about its symmetry axis where that has no solution
+    (:func:`gfc.skills.motion.reach_held`). Where the first arm cannot start (no IK, every IK
+    solution in collision, no path: nothing has moved), the other order is tried: the second
+    arm first, then the first. If that fails too before anything moved, the first order's
+    failure is raised (``_first_that_moves``). Returns the plan pose each arm reached."""
+    grasps = X_EO or {}
+    order = serial_order(world, {a: hand_target(world, a, X, grasps.get(a))
+                                 for a, X in X_WE.items()})
+    reached: dict[str, Array] = {}
 
     def start(a: str) -> None:
-        reach(world, a, X_WE[a], world.query((a,)), f"{a} move")
-        started.append(a)
+        reached[a] = reach_held(world, a, X_WE[a], grasps.get(a), world.query((a,)),
+                                f"{a} move")
 
     _first_that_moves(lambda a=a: start(a) for a in order)
     for a in order:
-        if a not in started:
-            reach(world, a, X_WE[a], world.query((a,)), f"{a} move")
+        if a not in reached:
+            start(a)
+    return reached
 
 
 def carry_dual(world: World, arms: tuple[str, str], X_WO_goal: Array, step: float = 0.01,
