@@ -330,35 +330,44 @@ def test_reaim_passes_on_a_slip_and_keeps_quiet_where_nothing_moved(cube_world, 
         motion.reaim(w, "left", X_WE, off, "move")
 
 
-def test_half_turn_kinds_map_onto_themselves():
-    # ObjectKind.half_turn: the kind's parts (in O) are the same boxes after half a turn
-    # about O's z axis; the hammer's and the mug's are not
+def test_symmetric_kinds_map_onto_themselves_under_their_turns():
+    # ObjectKind.turns: the kind's parts (in O) are the same boxes after each of its turns
+    # about O's z axis; the hammer's and the mug's are not after half a turn
     from gfc.compose.spatial import part_boxes_O
     from gfc.sim.objects import KINDS
-    from gfc.skills.place import HALF_TURN_O
+    from gfc.skills.motion import turned_O
 
     def boxes(kind, turn):
-        return sorted((tuple(np.round(gm.position(turn @ X), 6)), tuple(h))
-                      for X, h in part_boxes_O(kind))
+        out = []
+        for X, h in part_boxes_O(kind):
+            Y = turn @ X
+            # a box's extents as seen along O's axes (the turns are about z)
+            ext = np.abs(Y[:3, :3]) @ np.asarray(h, dtype=float)
+            out.append((tuple(np.round(gm.position(Y), 6)), tuple(np.round(ext, 6))))
+        return sorted(out)
 
-    flagged = [k for k in KINDS.values() if k.half_turn]
-    assert {k.name for k in flagged} >= {"lid", "cube", "nail"}
-    for k in flagged:
-        assert boxes(k, HALF_TURN_O) == boxes(k, np.eye(4)), k.name
+    flagged = {k.name: k for k in KINDS.values() if k.turns}
+    assert set(flagged) >= {"lid", "cube", "nail"}
+    assert len(flagged["nail"].turns) == 3 and len(flagged["lid"].turns) == 1
+    for k in flagged.values():
+        for angle in k.turns:
+            assert boxes(k, turned_O(angle)) == boxes(k, np.eye(4)), (k.name, angle)
+    assert boxes(KINDS["lid"], turned_O(np.pi / 2)) != boxes(KINDS["lid"], np.eye(4))
     for name in ("hammer", "mug_pink"):
-        assert boxes(KINDS[name], HALF_TURN_O) != boxes(KINDS[name], np.eye(4)), name
+        assert boxes(KINDS[name], turned_O(np.pi)) != boxes(KINDS[name], np.eye(4)), name
 
 
-def test_place_sets_a_half_turn_object_down_turned_where_the_planned_one_has_no_ik(
+def test_place_sets_a_symmetric_object_down_turned_where_the_planned_one_has_no_ik(
         cube_world, monkeypatch):
     # the release pose as planned is refused (as one without IK): the cube, which half a turn
     # maps onto itself, is set down so turned, the hand half a turn away; a kind without that
-    # symmetry, and a cube refused both ways, fail with the planned placement's reason
+    # symmetry, and a cube refused every way, fail with the planned placement's reason
     import dataclasses
 
     from gfc.sim.objects import KINDS
     from gfc.skills import place
     from gfc.skills.base import fail1
+    from gfc.skills.motion import turned_O
 
     w = cube_world
     assert Pick.execute(w, "left", "cube", CUBE_TOP).ok
@@ -377,13 +386,13 @@ def test_place_sets_a_half_turn_object_down_turned_where_the_planned_one_has_no_
     monkeypatch.setattr(place, "solve_target", refuse_plain)
     X_WO, q = place.place_pose(w, "left", "cube", "table", X_TO)
     assert refused == ["place"] and q is not None
-    assert np.allclose(X_WO, X_TO @ place.HALF_TURN_O)
+    assert np.allclose(X_WO, X_TO @ turned_O(np.pi))
     # the hand half a turn about its approach axis from the planned one
     X_WE = X_WO @ gm.inverse(place.in_hand(w, "left", "cube"))
     assert gm.pose_distance(X_WE, X_WE_plain)[0] < 0.02
     assert abs(gm.pose_distance(X_WE, X_WE_plain)[1] - np.pi) < 0.05
     cube = KINDS["cube"]
-    monkeypatch.setitem(place.KINDS, "cube", dataclasses.replace(cube, half_turn=False))
+    monkeypatch.setitem(place.KINDS, "cube", dataclasses.replace(cube, turns=()))
     with pytest.raises(place.Failure, match="no IK for the place pose"):
         place.place_pose(w, "left", "cube", "table", X_TO)
     monkeypatch.setitem(place.KINDS, "cube", cube)
@@ -395,7 +404,7 @@ def test_place_sets_a_half_turn_object_down_turned_where_the_planned_one_has_no_
     monkeypatch.setattr(place, "solve_target", refuse_plain)
     o = Place.execute(w, "left", "cube", "table", X_TO)
     assert o.ok, o
-    assert gm.pose_distance(w.object_pose("cube"), X_TO @ place.HALF_TURN_O)[0] < 0.02
+    assert gm.pose_distance(w.object_pose("cube"), X_TO @ turned_O(np.pi))[0] < 0.02
 
 
 def test_regrasp_turns_the_hand_half_a_turn_where_the_sampled_grasp_has_no_solution(
@@ -453,3 +462,43 @@ def test_a_symmetric_pick_takes_the_other_half_turn_where_its_choice_has_no_solu
     assert w.held["left"].flipped is (not flipped_first)
     dp, dr = gm.pose_distance(gm.inverse(X_first) @ w.ee_pose("left"), motion.HALF_TURN)
     assert dr < 0.1, dr
+
+
+def test_a_symmetric_pick_takes_the_grasp_on_the_turned_object_where_neither_half_turn_can(
+        cube_world, monkeypatch):
+    # both half turns of the planned grasp are refused: the Pick closes on the same grasp of
+    # the cube turned a quarter; refused every way, the planned grasp's failure is the
+    # outcome
+    from gfc.sim.objects import KINDS
+    from gfc.skills import motion
+    from gfc.skills.base import fail1
+    from gfc.skills.pick import grasp_solution
+
+    w = cube_world
+    grasp = top_grasp(0.0, np.pi / 4)
+    X_WO = w.object_pose("cube")
+    X_WG = X_WO @ grasp
+    real = motion.solve_target
+
+    def refuse(poses):
+        def solve(world, arm, X_WE, query, what, q_seed=None):
+            if what == "grasp" and any(max(gm.pose_distance(X_WE, X)) < 1e-6 for X in poses):
+                raise fail1("no IK for the grasp pose")
+            return real(world, arm, X_WE, query, what, q_seed)
+        return solve
+
+    monkeypatch.setattr(motion, "solve_target", refuse([X_WG, X_WG @ motion.HALF_TURN]))
+    X, q, _ = grasp_solution(w, "left", "cube", X_WO, grasp, w.query(("left",)))
+    # a grasp from above at the centre: the cube's half turn is the hand's (refused), so the
+    # quarter turn it is
+    quarter = motion.turned_O(KINDS["cube"].turns[1])
+    assert any(max(gm.pose_distance(X, X_WO @ quarter @ grasp @ T)) < 1e-6
+               for T in (np.eye(4), motion.HALF_TURN))
+    everything = [X_WO @ motion.turned_O(a) @ grasp @ T for a in (0.0, *KINDS["cube"].turns)
+                  for T in (np.eye(4), motion.HALF_TURN)]
+    monkeypatch.setattr(motion, "solve_target", refuse(everything))
+    o = Pick.execute(w, "left", "cube", grasp, symmetric=True)
+    assert o.status is Status.TYPE1 and o.reason == "no IK for the grasp pose", o
+    monkeypatch.setattr(motion, "solve_target", refuse([X_WG, X_WG @ motion.HALF_TURN]))
+    o = Pick.execute(w, "left", "cube", grasp, symmetric=True)
+    assert o.ok, o

@@ -60,10 +60,11 @@ class ObjectKind:
     #: brick (turned 0.27-0.44 rad), one had turned about its shaft alone (its axis 0.016 rad
     #: off, of 0.33) and one mostly (0.20 of 0.39); the other two had tilted 0.26 and 0.36
     symmetry_axis: tuple[float, float, float] | None = None
-    #: whether half a turn about O's z axis maps the object onto itself (its parts centred on
-    #: that axis and symmetric under the turn): a Place may set it down so turned where the
-    #: hand pose of the placement as planned has no solution (gfc.skills.place)
-    half_turn: bool = False
+    #: the turns (rad) about O's z axis that map the object onto itself (its parts centred on
+    #: that axis and symmetric under them), the identity left out: a Pick may close on a
+    #: grasp so turned, a Place set it down so turned, where the planned one has no
+    #: collision-free IK solution (gfc.skills.pick, gfc.skills.place)
+    turns: tuple[float, ...] = ()
     #: named points (design frame) and directions (unit vectors in O)
     points: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     dirs: dict[str, tuple[float, float, float]] = field(default_factory=dict)
@@ -188,13 +189,13 @@ POT_HEIGHT = 0.10
 def _kinds() -> dict[str, ObjectKind]:
     k: dict[str, ObjectKind] = {}
     k["cube"] = ObjectKind("cube", (Part("box", (0.045, 0.045, 0.045), (0, 0, 0.0225), 0.1),),
-                           (0.85, 0.15, 0.15, 1), half_turn=True)
+                           (0.85, 0.15, 0.15, 1), turns=(np.pi, np.pi / 2, -np.pi / 2))
     # lid: a plate that covers the hammer box, with a bar handle on top (grasped across x)
     lx, ly = HAMMER_BOX_INNER[0] + 2 * WALL + 0.02, HAMMER_BOX_INNER[1] + 2 * WALL + 0.02
     k["lid"] = ObjectKind("lid", (
         Part("box", (lx, ly, 0.012), (0, 0, 0.006), 0.25, name="plate"),
         Part("box", (0.03, 0.12, 0.03), (0, 0, 0.012 + 0.015), 0.05, name="knob"),
-    ), (0.55, 0.4, 0.25, 1), half_turn=True)
+    ), (0.55, 0.4, 0.25, 1), turns=(np.pi,))
     # hammer (a mallet): handle along +x, head along y at the +x end, heavier head
     k["hammer"] = ObjectKind("hammer", (
         Part("box", (0.24, 0.024, 0.03), (0, 0, 0.015), 0.12, name="handle"),
@@ -207,7 +208,7 @@ def _kinds() -> dict[str, ObjectKind]:
         Part("box", (0.02, 0.02, 0.12), (0, 0, 0.06), 0.05, name="shaft"),
         Part("box", (0.04, 0.04, 0.012), (0, 0, 0.126), 0.02, name="head"),
     ), (0.7, 0.7, 0.75, 1), points={"tip": (0, 0, 0.0), "top": (0, 0, 0.132)},
-        symmetry_axis=(0.0, 0.0, 1.0), half_turn=True)
+        symmetry_axis=(0.0, 0.0, 1.0), turns=(np.pi, np.pi / 2, -np.pi / 2))
     k["brick"] = ObjectKind("brick", (Part("box", (0.2, 0.1, 0.06), (0, 0, 0.03), 2.0),),
                             (0.7, 0.25, 0.15, 1), points={"top": (0, 0, 0.06)})
     k["hammer_box"] = ObjectKind("hammer_box", tuple(_open_box(*HAMMER_BOX_INNER, BOX_HEIGHT)),

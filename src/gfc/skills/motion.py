@@ -199,6 +199,11 @@ def close_on(world: World, arm: str, obj: str) -> Held:
 HALF_TURN = gm.make(np.zeros(3), gm.rot_z(np.pi))
 
 
+def turned_O(angle: float) -> Array:
+    """A turn about an object's own z axis (ObjectKind.turns)."""
+    return gm.make(np.zeros(3), gm.rot_z(angle))
+
+
 def joint7_margin(q: Array) -> float:
     """How far (rad) the last joint, which half a turn of the hand moves by pi, is from its
     limits."""
@@ -271,25 +276,26 @@ def hand_target(world: World, arm: str, X_WE: Array, X_EO: Array | None = None) 
 
 #: turns (rad) about a held object's symmetry axis (ObjectKind.symmetry_axis) a Move may give
 #: the object where the plan's hand pose has no collision-free IK solution, nearest first; an
-#: object only half a turn maps onto itself (ObjectKind.half_turn) gets that turn alone
+#: object that only some turns about its z axis map onto itself gets those (ObjectKind.turns)
 SPIN_ANGLES = (np.pi / 4, -np.pi / 4, np.pi / 2, -np.pi / 2, 3 * np.pi / 4, -3 * np.pi / 4,
                np.pi)
 
 
 def spun_plans(world: World, arm: str, X_WE: Array, X_EO: Array | None = None) -> list[Array]:
     """The plan's hand pose X_WE, then the hand poses that put the held object at the plan's
-    pose for it turned about its symmetry axis by each of SPIN_ANGLES (half a turn about its
-    z axis alone for a half-turn kind; nothing more for the others). The object's pose is
-    read with the plan's grasp ``X_EO``, or the grasp as it sits now. A turn about the nail's
-    shaft changes nothing a skill or predicate reads of it: Strike aims at its axis."""
+    pose for it turned about its symmetry axis by each of SPIN_ANGLES (by ObjectKind.turns
+    about its z axis for a kind without such an axis; nothing more for the others). The
+    object's pose is read with the plan's grasp ``X_EO``, or the grasp as it sits now. A turn
+    about the nail's shaft changes nothing a skill or predicate reads of it: Strike aims at
+    its axis."""
     h = world.held[arm]
     if h is None:
         return [X_WE]
     kind = KINDS[world.kinds[h.obj]]
     if kind.symmetry_axis is not None:
         axis, angles = np.asarray(kind.symmetry_axis, dtype=float), SPIN_ANGLES
-    elif kind.half_turn:
-        axis, angles = np.array([0.0, 0.0, 1.0]), (np.pi,)
+    elif kind.turns:
+        axis, angles = np.array([0.0, 0.0, 1.0]), kind.turns
     else:
         return [X_WE]
     X_EO_ref = (gm.inverse(world.ee_pose(arm)) @ world.object_pose(h.obj) if X_EO is None

@@ -13,8 +13,19 @@ import numpy as np
 from gfc import geometry as gm
 from gfc.geometry import Array
 from gfc.sim.objects import KINDS
+from gfc.sim.planning import Query
 from gfc.sim.world import World
-from gfc.skills.base import ParamSpace, Skill, SkillOutcome, SkillSpec, fail1, fail3, run_guarded
+from gfc.skills.base import (
+    Failure,
+    ParamSpace,
+    Skill,
+    SkillOutcome,
+    SkillSpec,
+    Status,
+    fail1,
+    fail3,
+    run_guarded,
+)
 from gfc.skills.motion import (
     APPROACH,
     LIFT,
@@ -26,6 +37,7 @@ from gfc.skills.motion import (
     solve_target_or_half_turn,
     straight,
     symmetric_grasp,
+    turned_O,
 )
 
 
@@ -43,10 +55,9 @@ class Pick(Skill):
     @staticmethod
     def execute(world: World, arm: str, obj: str, X_OG: Array,
                 symmetric: bool = False) -> SkillOutcome:
-        """``symmetric``: close the hand on X_OG or its half turn, whichever leaves the last
-        joint more room (motion.symmetric_grasp), or the other where that one has no
-        collision-free IK solution (a plan's executor does, the data collector does not: its
-        records are of the grasp commanded)."""
+        """``symmetric``: close the hand on X_OG or its half turn, or on X_OG on the object
+        turned by one of its symmetries (:func:`grasp_solution`; a plan's executor does, the
+        data collector does not: its records are of the grasp commanded)."""
         def body() -> str:
             if world.held[arm] is not None:
                 raise fail1(f"{arm} arm already holds {world.held[arm].obj}")  # type: ignore
@@ -57,12 +68,8 @@ class Pick(Skill):
             flipped = False
             query = world.query((arm,))
             if symmetric:
-                # the one with more room first; the other where it has no collision-free
-                # solution
-                X_WG, flipped = symmetric_grasp(world, arm, X_WG)
-                X_WG, q_grasp, turned = solve_target_or_half_turn(world, arm, X_WG, query,
-                                                                  "grasp")
-                flipped ^= turned
+                X_WG, q_grasp, flipped = grasp_solution(world, arm, obj, X_WO0,
+                                                        np.asarray(X_OG, dtype=float), query)
             else:
                 q_grasp = solve_target(world, arm, X_WG, query, "grasp")
             reach_standoff(world, arm, X_WG, APPROACH, backed_off, query, "pre-grasp",
@@ -93,6 +100,30 @@ class Pick(Skill):
             R = gm.rot_z(rng.uniform(-np.pi, np.pi)) @ gm.rot_y(np.pi / 2) \
                 @ gm.rot_z(rng.choice([0.0, np.pi / 2]))
         return gm.make(p, R)
+
+
+def grasp_solution(world: World, arm: str, obj: str, X_WO: Array, X_OG: Array,
+                   query: Query) -> tuple[Array, Array, bool]:
+    """The grasp a symmetric Pick closes on, its collision-free IK solution, and whether the
+    hand is half a turn from the grasp (Held.flipped): X_WO X_OG or its half turn about the
+    approach axis, the one that leaves the last joint more room first
+    (motion.symmetric_grasp), the other where that one has no solution; where neither has,
+    the same for the grasp on the object turned by each of the turns that map it onto
+    itself (ObjectKind.turns: the nail's and the cube's quarter turns, the lid's half
+    turn), the same grasp of the same object. The grasp as planned's failure is the
+    outcome where none has a solution."""
+    first: Failure | None = None
+    for angle in (0.0, *KINDS[world.kinds[obj]].turns):
+        X_WG, flipped = symmetric_grasp(world, arm, X_WO @ turned_O(angle) @ X_OG)
+        try:
+            X_WG, q, turned = solve_target_or_half_turn(world, arm, X_WG, query, "grasp")
+            return X_WG, q, flipped ^ turned
+        except Failure as exc:
+            if exc.status == Status.TYPE3:
+                raise
+            first = first or exc
+    assert first is not None
+    raise first
 
 
 def top_grasp(z_O: float, yaw: float = 0.0, x: float = 0.0, y: float = 0.0) -> Array:

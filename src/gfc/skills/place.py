@@ -5,8 +5,8 @@ top at z = 0; a box: the centre of its floor's top face, see gfc.sim.predicates.
 Execution: transit to 8 cm above the goal (or 4.8 or 2.4 cm where 8 cm cannot be reached),
 straight descent, open, straight retreat (shorter where the full one has no IK); success
 if the object then rests on the table / inside the box and is no longer held. An object that
-half a turn about its z axis maps onto itself is set down so turned where the planned
-placement has no collision-free release pose (:func:`place_pose`).
+a turn about its z axis maps onto itself is set down so turned where the planned placement
+has no collision-free release pose (:func:`place_pose`).
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ from gfc.skills.motion import (
     solve_target,
     straight,
     straight_first,
+    turned_O,
 )
 
 PRE_PLACE = 0.08
@@ -117,34 +118,32 @@ def gripper_clears_walls(X_WE: Array, box_kind: str, X_W_box: Array,
     return not gripper_meets(X_WE, hand_boxes_E(), walls_W, margin)
 
 
-#: half a turn about an object's own z axis (ObjectKind.half_turn)
-HALF_TURN_O = gm.make(np.zeros(3), gm.rot_z(np.pi))
-
-
 def place_pose(world: World, arm: str, obj: str, target: str,
                X_WO: Array) -> tuple[Array, Array]:
     """The placement to execute for the planned X_WO, and the IK solution of its release
     pose. The hand goes where the object, as it sits in the fingers now, lands at X_WO. An
-    object that half a turn about its z axis maps onto itself (ObjectKind.half_turn: the lid,
-    the cube, the nail) is set down so turned where the placement as planned has no
-    collision-free release pose: the same placement, the hand half a turn away. A Pick that
-    closed on its grasp's half turn (gfc.skills.motion.symmetric_grasp) otherwise asks for
-    the half-turned hand here; the plan's own hand pose is the turned placement's. The
-    planned placement's failure is the outcome where neither has a solution."""
+    object that a turn about its z axis maps onto itself (ObjectKind.turns: the lid by half
+    a turn, the cube and the nail by a quarter) is set down so turned where the placement as
+    planned has no collision-free release pose: the same placement, the hand turned about
+    the object. A Pick that closed on its grasp's half turn
+    (gfc.skills.motion.symmetric_grasp) otherwise asks for the half-turned hand here; the
+    plan's own hand pose is the half-turned placement's. The planned placement's failure is
+    the outcome where none has a solution."""
     query = world.query((arm,), ((target, obj),))
-    X_WE = X_WO @ gm.inverse(in_hand(world, arm, obj))
+    X_EO = in_hand(world, arm, obj)
     try:
-        return X_WO, solve_target(world, arm, X_WE, query, "place")
+        return X_WO, solve_target(world, arm, X_WO @ gm.inverse(X_EO), query, "place")
     except Failure as exc:
-        if exc.status == Status.TYPE3 or not KINDS[world.kinds[obj]].half_turn:
+        if exc.status == Status.TYPE3:
             raise
-        X_turned = X_WO @ HALF_TURN_O
-        try:
-            q = solve_target(world, arm, X_turned @ gm.inverse(in_hand(world, arm, obj)),
-                             query, "place")
-        except Failure:
-            raise exc from None
-        return X_turned, q
+        for angle in KINDS[world.kinds[obj]].turns:
+            X_turned = X_WO @ turned_O(angle)
+            try:
+                return X_turned, solve_target(world, arm, X_turned @ gm.inverse(X_EO), query,
+                                              "place")
+            except Failure:
+                continue
+        raise exc from None
 
 
 class Place(Skill):
@@ -173,7 +172,7 @@ class Place(Skill):
             # the hand goes where the object, as it sits in the fingers now, lands at X_TO:
             # a grasp turns a little in the fingers on the way (within the grip check's
             # tolerance), and a hand placed by the grasp as first closed sets the object
-            # down turned by as much; a half-turn object perhaps turned (place_pose)
+            # down turned by as much; a symmetric object perhaps turned (place_pose)
             X_WO, q_place = place_pose(world, arm, obj, target, X_WO)
             X_WE = X_WO @ gm.inverse(in_hand(world, arm, obj))
             query = world.query((arm,))
