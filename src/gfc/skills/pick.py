@@ -137,8 +137,9 @@ def top_grasp(z_O: float, yaw: float = 0.0, x: float = 0.0, y: float = 0.0) -> A
 def execute_parallel(world: World, grasps: dict[str, tuple[str, Array]]) -> SkillOutcome:
     """Two Picks in one step (``grasps``: arm -> (obj, X_OG)).
 
-    Each arm approaches and closes in turn; an object grasped by both arms is then lifted by
-    both together (a rigid two-handed carry), any other by its own arm.
+    Each arm approaches and closes in turn, on its grasp or, where that has no collision-free
+    solution, on the grasp's half turn about the approach axis; an object grasped by both arms
+    is then lifted by both together (a rigid two-handed carry), any other by its own arm.
     """
     from gfc.skills.move import carry_dual
 
@@ -151,11 +152,13 @@ def execute_parallel(world: World, grasps: dict[str, tuple[str, Array]]) -> Skil
             X_WO0[obj] = world.object_pose(obj)
             X_WG = X_WO0[obj] @ np.asarray(X_OG, dtype=float)
             query = world.query((arm,))
-            q_grasp = solve_target(world, arm, X_WG, query, f"{arm} grasp")
+            # or its half turn where it has no solution, as the ranking's IK check allows
+            X_WG, q_grasp, flipped = solve_target_or_half_turn(world, arm, X_WG, query,
+                                                               f"{arm} grasp")
             reach_standoff(world, arm, X_WG, APPROACH, backed_off, query, f"{arm} pre-grasp",
                            q_seed=q_grasp)
             straight(world, arm, X_WG, query, f"{arm} approach")
-            close_on(world, arm, obj)
+            close_on(world, arm, obj).flipped = flipped
         objs = {grasps[a][0] for a in arms}
         if len(arms) == 2 and len(objs) == 1:
             obj = objs.pop()
