@@ -601,8 +601,8 @@ def test_ranking_checks_gripper_poses_against_the_reach_map() -> None:
     """Every gripper pose near its arm's home pose passes; a hand-over grasp that puts the
     receiving gripper 1.4 m from its arm fails, in that candidate only; so does one in a cell
     the map reached but without IK (the map leaves out the roll and is coarse), either as
-    sampled or turned half a turn about the approach axis; one without IK whose half turn
-    has IK passes (the executors take that turn)."""
+    sampled or turned half a turn about the approach axis. A Pick's grasp without IK whose
+    half turn has IK passes (its executor takes that turn); a hand-over's does not."""
     from gfc.eval.planner import grippers_reachable
     from gfc.sim.arm import HOME_Q
     from gfc.sim.reach import fk_BE, reachable_BE, solvable_BE
@@ -611,7 +611,7 @@ def test_ranking_checks_gripper_poses_against_the_reach_map() -> None:
     task = load_task(task_path("hammer_place"))
     ct = compile_task(task, make_task_scene(task.scene, 0), StubLibrary())
     home = {a: np.asarray(X, dtype=float) @ fk_BE(HOME_Q) for a, X in ct.scene.arm_bases.items()}
-    samples = {n: np.zeros((4, ct.graph.nodes[n].dim)) for n in ct.graph.nodes
+    samples = {n: np.zeros((5, ct.graph.nodes[n].dim)) for n in ct.graph.nodes
                if ct.graph.nodes[n].observed is None}
     for n in samples:
         if samples[n].shape[1] == 9:
@@ -628,7 +628,7 @@ def test_ranking_checks_gripper_poses_against_the_reach_map() -> None:
                 samples[b.action][:] = gm.pose_to_vec9(X_WE)
             if "effect_ee" in b.nodes and b.nodes["effect_ee"] in samples:
                 samples[b.nodes["effect_ee"]][:] = gm.pose_to_vec9(X_WE)
-    assert grippers_reachable(ct, samples).tolist() == [True, True, True, True]
+    assert grippers_reachable(ct, samples).tolist() == [True] * 5
     reg = next(b for bs in ct.bindings for b in bs if b.call.skill == "regrasp")
     X_WO = ct.node_pose(reg.nodes["pre_obj"], samples)[1]
     X_B = np.asarray(ct.scene.arm_bases[reg.call.arm], dtype=float)
@@ -650,7 +650,11 @@ def test_ranking_checks_gripper_poses_against_the_reach_map() -> None:
                   and reachable_BE(backed_off(X @ HALF_TURN, APPROACH))
                   and bool(solvable_BE(backed_off(X @ HALF_TURN, APPROACH))))
     samples[str(reg.action)][3] = gm.pose_to_vec9(gm.inverse(X_WO) @ X_B @ turned)
-    assert grippers_reachable(ct, samples).tolist() == [True, False, False, True]
+    pick = next(b for bs in ct.bindings for b in bs if b.call.skill == "pick")
+    X_WO_pick = np.broadcast_to(ct.node_pose(pick.nodes["pre_obj"], samples), (5, 4, 4))[4]
+    X_B_pick = np.asarray(ct.scene.arm_bases[pick.call.arm], dtype=float)
+    samples[str(pick.action)][4] = gm.pose_to_vec9(gm.inverse(X_WO_pick) @ X_B_pick @ turned)
+    assert grippers_reachable(ct, samples).tolist() == [True, False, False, False, True]
 
 
 def test_reseat_moves_a_placement_out_of_a_box() -> None:

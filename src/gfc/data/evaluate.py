@@ -114,11 +114,11 @@ def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndar
     """The candidate grasp a hand-over executes, by geometry alone (as the planner's checks
     judge it): the first whose open gripper keeps clear of the giver's, whose wrist the
     receiver reaches, whose grasp and pre-grasp have IK for the receiver
-    (:func:`gfc.sim.reach.ik_reachable_BE`), as sampled or turned half a turn about the
-    approach axis as the executor may turn them, and which closes on the object (``grasp_clear``,
-    as at a Pick);
-    failing that, the first such one that may not close on it, the first clear one within
-    the wrist's reach, the first clear one, the first."""
+    (:func:`gfc.sim.reach.ik_reachable_BE`) and which closes on the object (``grasp_clear``,
+    as at a Pick); failing that, the first such one that may not close on it; then the same
+    two with IK only for the grasp turned half a turn about the approach axis (as the
+    executor turns it); the first clear one within the wrist's reach, the first clear one,
+    the first."""
     from gfc.sim.reach import ik_reachable_BE
     from gfc.skills.motion import APPROACH, HALF_TURN, backed_off
     from gfc.skills.regrasp import grippers_clear
@@ -130,15 +130,18 @@ def choose_regrasp(X_WB: Array, X_WO: Array, X_WE_giver: Array, actions: np.ndar
     X_BW = gm.inverse(X_WB)
     reach = [i for i in clear if wrist_within_reach(X_BW @ X_WE[i])]
     X_BE = X_BW @ X_WE
+    mapped = ik_reachable_BE(X_BE) & ik_reachable_BE(backed_off(X_BE, APPROACH))
     # the executor turns the hand half a turn where the grasp as sampled has no solution
-    # (gfc.skills.motion.solve_target_or_half_turn)
-    mapped = np.zeros(len(actions), dtype=bool)
-    for X in (X_BE, X_BE @ HALF_TURN):
-        mapped |= ik_reachable_BE(X) & ik_reachable_BE(backed_off(X, APPROACH))
-    in_map = [i for i in reach if mapped[i]]
+    # (gfc.skills.motion.solve_target_or_half_turn): such a candidate only after those
+    # reached as sampled (so turned, the receiving hand met the giver more often)
+    X_flip = X_BE @ HALF_TURN
+    flip = ~mapped & ik_reachable_BE(X_flip) & ik_reachable_BE(backed_off(X_flip, APPROACH))
     holds = grasp_clear(kind)
-    closing = [i for i in in_map if energy_met(holds, G[i])]
-    return (closing or in_map or reach or clear or [0])[0]
+    tiers = []
+    for ok in (mapped, flip):
+        in_map = [i for i in reach if ok[i]]
+        tiers += [[i for i in in_map if energy_met(holds, G[i])], in_map]
+    return next((t for t in (*tiers, reach, clear) if t), [0])[0]
 
 
 def in_reach(X_WB: Array, *X_WE: Array) -> bool:

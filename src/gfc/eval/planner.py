@@ -204,9 +204,9 @@ def grippers_reachable(compiled: CompiledTask, samples: dict[str, np.ndarray]) -
     """(N,) bool: every gripper pose the executors will ask IK for has IK on its arm's
     kinematics (:func:`gfc.sim.reach.ik_reachable_BE`: a reached cell of the reachability
     map, then numerical IK; no simulator): a Pick's or ReGrasp's grasp on the object node it
-    reads and its pre-grasp stand-off (or both turned half a turn about the approach axis,
-    as the executors may take them), a Move's target, a Place's release pose (its gripper
-    node) and the pre-place pose above it. The map alone leaves out the roll about the
+    reads and its pre-grasp stand-off (for a Pick, or both turned half a turn about the
+    approach axis, as its executor may take them), a Move's target, a Place's release pose
+    (its gripper node) and the pre-place pose above it. The map alone leaves out the roll about the
     approach axis and is coarse: about one in seven of 300 random poses in its reached cells
     had no IK."""
     from gfc.sim.reach import ik_reachable_BE
@@ -224,12 +224,14 @@ def grippers_reachable(compiled: CompiledTask, samples: dict[str, np.ndarray]) -
             if skill in ("pick", "regrasp"):
                 X_WE = np.broadcast_to(compiled.node_pose(b.nodes["pre_obj"], samples),
                                        (n, 4, 4)) @ gm.vec9_to_pose(samples[b.action])
-                # the grasp as sampled, or its half turn, which the executors take where
-                # the sampled one has no solution (motion.solve_target_or_half_turn)
+                # a Pick's grasp as sampled, or its half turn, which the executor takes
+                # where the sampled one has no solution (motion.solve_target_or_half_turn);
+                # a ReGrasp's as sampled (so turned, a receiving hand met the giver more
+                # often)
                 plain = ok.copy()
                 for Y in (X_WE, backed_off(X_WE, APPROACH)):
                     plain[plain] = ik_reachable_BE((X_BW @ Y)[plain])
-                turn = ok & ~plain
+                turn = ok & ~plain & (skill == "pick")
                 for Y in (X_WE @ HALF_TURN, backed_off(X_WE @ HALF_TURN, APPROACH)):
                     turn[turn] = ik_reachable_BE((X_BW @ Y)[turn])
                 ok = plain | turn
