@@ -62,8 +62,10 @@ class ObjectKind:
     symmetry_axis: tuple[float, float, float] | None = None
     #: the turns (rad) about O's z axis that map the object onto itself (its parts centred on
     #: that axis and symmetric under them), the identity left out: a Pick may close on a
-    #: grasp so turned, a Place set it down so turned, where the planned one has no
-    #: collision-free IK solution (gfc.skills.pick, gfc.skills.place)
+    #: grasp so turned, a Place set it down so turned, a Move carry it so turned (a kind
+    #: without a symmetry_axis), where the planned one has no collision-free IK solution
+    #: (gfc.skills.pick.grasp_solution, gfc.skills.place.place_pose,
+    #: gfc.skills.motion.spun_plans)
     turns: tuple[float, ...] = ()
     #: named points (design frame) and directions (unit vectors in O)
     points: dict[str, tuple[float, float, float]] = field(default_factory=dict)
