@@ -365,15 +365,15 @@ def test_place_sets_a_symmetric_object_down_turned_where_the_planned_one_has_no_
     import dataclasses
 
     from gfc.sim.objects import KINDS
-    from gfc.skills import place
-    from gfc.skills.base import fail1
+    from gfc.skills import motion, place
+    from gfc.skills.base import Failure, fail1
     from gfc.skills.motion import turned_O
 
     w = cube_world
     assert Pick.execute(w, "left", "cube", CUBE_TOP).ok
     X_TO = gm.make((0.40, 0.30, 0.0235), gm.rot_z(0.3))
     X_WE_plain = X_TO @ gm.inverse(place.in_hand(w, "left", "cube"))
-    real = place.solve_target
+    real = motion.solve_target
     refused = []
 
     def refuse_plain(world, arm, X_WE, query, what, q_seed=None):
@@ -383,7 +383,7 @@ def test_place_sets_a_symmetric_object_down_turned_where_the_planned_one_has_no_
             raise fail1(f"no IK for the {what} pose")
         return real(world, arm, X_WE, query, what, q_seed)
 
-    monkeypatch.setattr(place, "solve_target", refuse_plain)
+    monkeypatch.setattr(motion, "solve_target", refuse_plain)
     X_WO, q = place.place_pose(w, "left", "cube", "table", X_TO)
     assert refused == ["place"] and q is not None
     assert np.allclose(X_WO, X_TO @ turned_O(np.pi))
@@ -393,15 +393,15 @@ def test_place_sets_a_symmetric_object_down_turned_where_the_planned_one_has_no_
     assert abs(gm.pose_distance(X_WE, X_WE_plain)[1] - np.pi) < 0.05
     cube = KINDS["cube"]
     monkeypatch.setitem(place.KINDS, "cube", dataclasses.replace(cube, turns=()))
-    with pytest.raises(place.Failure, match="no IK for the place pose"):
+    with pytest.raises(Failure, match="no IK for the place pose"):
         place.place_pose(w, "left", "cube", "table", X_TO)
     monkeypatch.setitem(place.KINDS, "cube", cube)
-    monkeypatch.setattr(place, "solve_target",
+    monkeypatch.setattr(motion, "solve_target",
                         lambda *a, **k: (_ for _ in ()).throw(fail1("no IK for the place pose")))
-    with pytest.raises(place.Failure, match="no IK for the place pose"):
+    with pytest.raises(Failure, match="no IK for the place pose"):
         place.place_pose(w, "left", "cube", "table", X_TO)
     # executed: the cube lands on the table, turned, with the planned one refused
-    monkeypatch.setattr(place, "solve_target", refuse_plain)
+    monkeypatch.setattr(motion, "solve_target", refuse_plain)
     o = Place.execute(w, "left", "cube", "table", X_TO)
     assert o.ok, o
     assert gm.pose_distance(w.object_pose("cube"), X_TO @ turned_O(np.pi))[0] < 0.02

@@ -239,16 +239,25 @@ def solve_target_or_half_turn(world: World, arm: str, X_WE: Array, query: Query,
     neither has a solution. ReGrasp uses it: unlike Pick's :func:`symmetric_grasp`, which
     turns the hand wherever that leaves the last joint more room, only where the grasp as
     sampled cannot be reached."""
-    try:
-        return X_WE, solve_target(world, arm, X_WE, query, what), False
-    except Failure as exc:
-        if exc.status == Status.TYPE3:
-            raise
-        X_flip = X_WE @ HALF_TURN
+    i, X, q = solve_first(world, arm, (X_WE, X_WE @ HALF_TURN), query, what)
+    return X, q, i == 1
+
+
+def solve_first(world: World, arm: str, poses: Iterable[Array], query: Query,
+                what: str) -> tuple[int, Array, Array]:
+    """:func:`solve_target` for each of ``poses`` in turn (drawn lazily): the index of the
+    first with a collision-free solution, the pose and the solution. The first pose's
+    failure is raised where none has one."""
+    first: Failure | None = None
+    for i, X in enumerate(poses):
         try:
-            return X_flip, solve_target(world, arm, X_flip, query, what), True
-        except Failure:
-            raise exc from None
+            return i, X, solve_target(world, arm, X, query, what)
+        except Failure as exc:
+            if exc.status == Status.TYPE3:
+                raise
+            first = first or exc
+    assert first is not None
+    raise first
 
 
 def hand_target(world: World, arm: str, X_WE: Array, X_EO: Array | None = None) -> Array:

@@ -8,6 +8,8 @@ straight-line approach, close the fingers (friction grasp), lift 10 cm straight 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 
 from gfc import geometry as gm
@@ -16,23 +18,23 @@ from gfc.sim.objects import KINDS
 from gfc.sim.planning import Query
 from gfc.sim.world import World
 from gfc.skills.base import (
-    Failure,
     ParamSpace,
     Skill,
     SkillOutcome,
     SkillSpec,
-    Status,
     fail1,
     fail3,
     run_guarded,
 )
 from gfc.skills.motion import (
     APPROACH,
+    HALF_TURN,
     LIFT,
     backed_off,
     close_on,
     raised,
     reach_standoff,
+    solve_first,
     solve_target,
     solve_target_or_half_turn,
     straight,
@@ -112,18 +114,17 @@ def grasp_solution(world: World, arm: str, obj: str, X_WO: Array, X_OG: Array,
     itself (ObjectKind.turns: the nail's and the cube's quarter turns, the lid's half
     turn), the same grasp of the same object. The grasp as planned's failure is the
     outcome where none has a solution."""
-    first: Failure | None = None
-    for angle in (0.0, *KINDS[world.kinds[obj]].turns):
-        X_WG, flipped = symmetric_grasp(world, arm, X_WO @ turned_O(angle) @ X_OG)
-        try:
-            X_WG, q, turned = solve_target_or_half_turn(world, arm, X_WG, query, "grasp")
-            return X_WG, q, flipped ^ turned
-        except Failure as exc:
-            if exc.status == Status.TYPE3:
-                raise
-            first = first or exc
-    assert first is not None
-    raise first
+    flips: list[bool] = []
+
+    def grasps() -> Iterator[Array]:
+        for angle in (0.0, *KINDS[world.kinds[obj]].turns):
+            X_WG, flipped = symmetric_grasp(world, arm, X_WO @ turned_O(angle) @ X_OG)
+            flips.extend((flipped, not flipped))
+            yield X_WG
+            yield X_WG @ HALF_TURN
+
+    i, X_WG, q = solve_first(world, arm, grasps(), query, "grasp")
+    return X_WG, q, flips[i]
 
 
 def top_grasp(z_O: float, yaw: float = 0.0, x: float = 0.0, y: float = 0.0) -> Array:

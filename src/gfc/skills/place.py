@@ -22,12 +22,10 @@ from gfc.sim.objects import KINDS
 from gfc.sim.planning import Query, allow
 from gfc.sim.world import World
 from gfc.skills.base import (
-    Failure,
     ParamSpace,
     Skill,
     SkillOutcome,
     SkillSpec,
-    Status,
     fail1,
     fail3,
     run_guarded,
@@ -38,7 +36,7 @@ from gfc.skills.motion import (
     open_gripper,
     raised,
     reach_standoff,
-    solve_target,
+    solve_first,
     straight,
     straight_first,
     turned_O,
@@ -130,20 +128,10 @@ def place_pose(world: World, arm: str, obj: str, target: str,
     plan's own hand pose is the half-turned placement's. The planned placement's failure is
     the outcome where none has a solution."""
     query = world.query((arm,), ((target, obj),))
-    X_EO = in_hand(world, arm, obj)
-    try:
-        return X_WO, solve_target(world, arm, X_WO @ gm.inverse(X_EO), query, "place")
-    except Failure as exc:
-        if exc.status == Status.TYPE3:
-            raise
-        for angle in KINDS[world.kinds[obj]].turns:
-            X_turned = X_WO @ turned_O(angle)
-            try:
-                return X_turned, solve_target(world, arm, X_turned @ gm.inverse(X_EO), query,
-                                              "place")
-            except Failure:
-                continue
-        raise exc from None
+    X_OE = gm.inverse(in_hand(world, arm, obj))
+    placements = [X_WO @ turned_O(a) for a in (0.0, *KINDS[world.kinds[obj]].turns)]
+    i, _, q = solve_first(world, arm, (X @ X_OE for X in placements), query, "place")
+    return placements[i], q
 
 
 class Place(Skill):
