@@ -6,6 +6,7 @@ Each raises :class:`gfc.skills.base.Failure` with the right type, or SimulationF
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from typing import TypeVar
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -17,6 +18,8 @@ from gfc.sim.objects import KINDS
 from gfc.sim.planning import Query
 from gfc.sim.world import HOLDING_VEL_FRACTION, VEL_FRACTION, Held, World
 from gfc.skills.base import PLANNING_TIMEOUT, Failure, Status, fail1, fail2, fail3
+
+T = TypeVar("T")
 
 APPROACH = 0.10  # m, pre-grasp / pre-place stand-off
 LIFT = 0.10
@@ -97,15 +100,15 @@ def arm_speed(world: World, arm: str) -> float:
 PATH_ATTEMPTS = 3
 
 
-def _first_that_moves(attempts: Iterable[Callable[[], None]]) -> None:
-    """Run ``attempts`` in turn until one completes. An attempt that fails before anything moved
-    (any failure but Type 3) passes on to the next; a Type 3 (a slip in an executed motion)
-    ends it. If every attempt fails, the first one's failure is raised."""
+def _first_that_moves(attempts: Iterable[Callable[[], T]]) -> T:
+    """Run ``attempts`` in turn until one completes, and return what it returns. An attempt
+    that fails before anything moved (any failure but Type 3) passes on to the next; a Type 3
+    (a slip in an executed motion) ends it. If every attempt fails, the first one's failure
+    is raised."""
     first: Failure | None = None
     for attempt in attempts:
         try:
-            attempt()
-            return
+            return attempt()
         except Failure as exc:
             if exc.status == Status.TYPE3:
                 raise
@@ -248,16 +251,8 @@ def solve_first(world: World, arm: str, poses: Iterable[Array], query: Query,
     """:func:`solve_target` for each of ``poses`` in turn (drawn lazily): the index of the
     first with a collision-free solution, the pose and the solution. The first pose's
     failure is raised where none has one."""
-    first: Failure | None = None
-    for i, X in enumerate(poses):
-        try:
-            return i, X, solve_target(world, arm, X, query, what)
-        except Failure as exc:
-            if exc.status == Status.TYPE3:
-                raise
-            first = first or exc
-    assert first is not None
-    raise first
+    return _first_that_moves(lambda i=i, X=X: (i, X, solve_target(world, arm, X, query, what))
+                             for i, X in enumerate(poses))
 
 
 def hand_target(world: World, arm: str, X_WE: Array, X_EO: Array | None = None) -> Array:
