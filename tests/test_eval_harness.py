@@ -68,6 +68,7 @@ def test_two_trial_evaluation_end_to_end_and_resume(tmp_path: Path) -> None:
     for key in ("task", "planner", "trials", "success_top1", "success_topk",
                 "plan_seconds_median", "steps"):
         assert key in results
+    assert results["hold"] == "friction"
     assert set(rows[0]) >= {"skill", "type1", "type2", "type3", "accumulated_success"}
     assert (tmp_path / "steps.png").stat().st_size > 0
     assert "hammer_place" in format_table(summary)
@@ -88,6 +89,17 @@ def test_two_trial_evaluation_end_to_end_and_resume(tmp_path: Path) -> None:
     calls.clear()
     assert evaluate(cfg, trials=4, seed=0, out=tmp_path, run=run, progress=False)["trials"] == 4
     assert calls == []
+
+
+def test_trial_config_key_separates_the_holds() -> None:
+    """Trials of the friction hold keep the key they had before the hold was a setting (so
+    they still resume); the firm hold's trials do not match them, and every key rebuilds
+    its config."""
+    friction = TrialConfig("hammer_nail", "gfc")
+    firm = TrialConfig("hammer_nail", "gfc", hold="firm")
+    assert "hold" not in friction.key() and firm.key()["hold"] == "firm"
+    assert friction.key() != firm.key()
+    assert TrialConfig(**friction.key()) == friction and TrialConfig(**firm.key()) == firm
 
 
 def test_failure_table_counts_the_judged_execution() -> None:

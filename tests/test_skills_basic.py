@@ -502,3 +502,52 @@ def test_a_symmetric_pick_takes_the_grasp_on_the_turned_object_where_neither_hal
     monkeypatch.setattr(motion, "solve_target", refuse([X_WG, X_WG @ motion.HALF_TURN]))
     o = Pick.execute(w, "left", "cube", grasp, symmetric=True)
     assert o.ok, o
+
+
+def _hold_constraints(w: World) -> int:
+    """Constraints in the world beyond each hand's finger gear."""
+    import pybullet as pb
+
+    return pb.getNumConstraints(physicsClientId=w.client) - len(w.arms)
+
+
+def test_firm_hold_fixes_a_verified_grasp_until_the_fingers_open():
+    import pybullet as pb
+
+    with pytest.raises(ValueError, match="unknown hold 'glue'"):
+        World(_cube_scene(), hold="glue")
+    with World(_cube_scene(), hold="firm") as w:
+        assert Pick.execute(w, "left", "cube", CUBE_TOP).ok
+        h = w.held["left"]
+        assert h is not None and h.constraint is not None and _hold_constraints(w) == 1
+        assert w.grip_check("left") == ""
+        # the grip check still measures where the object is under a firm hold
+        X = w.object_pose("cube")
+        p, q = gm.to_pybullet(gm.make((0.0, 0.0, 0.05)) @ X)
+        pb.resetBasePositionAndOrientation(w.objects["cube"], p, q, physicsClientId=w.client)
+        assert "slipped" in w.grip_check("left")
+        p, q = gm.to_pybullet(X)
+        pb.resetBasePositionAndOrientation(w.objects["cube"], p, q, physicsClientId=w.client)
+        o = Place.execute(w, "left", "cube", "box", gm.make((0.0, 0.0, 0.0235)))
+        assert o.ok, o
+        assert _hold_constraints(w) == 0 and pr.in_box_w(w, "cube", "box")
+    with World(_cube_scene(), hold="firm") as w:   # a grasp that does not hold gets none
+        assert Pick.execute(w, "left", "cube", top_grasp(0.0, np.pi / 2, y=0.06)).status \
+            is Status.TYPE3
+        assert _hold_constraints(w) == 0
+    with World(_cube_scene()) as w:      # the friction hold never adds one
+        assert w.hold == "friction"
+        assert Pick.execute(w, "left", "cube", CUBE_TOP).ok
+        assert w.held["left"].constraint is None and _hold_constraints(w) == 0  # type: ignore
+
+
+def test_firm_hold_passes_from_the_giver_to_the_receiver():
+    with World(make_task_scene("hammer_place", 0), hold="firm") as w:
+        assert Pick.execute(w, "left", "hammer", HAMMER_NEAR_HEAD).ok
+        X_BE = gm.inverse(w.X_WB["left"]) @ HANDOVER_X_WO @ HAMMER_NEAR_HEAD
+        assert Move.execute(w, "left", X_BE).ok
+        assert w.held["left"].constraint is not None  # type: ignore[union-attr]
+        o = ReGrasp.execute(w, "right", "hammer", HAMMER_TAIL)
+        assert o.ok, o
+        assert w.held["left"] is None and _hold_constraints(w) == 1
+        assert w.held["right"].constraint is not None  # type: ignore[union-attr]

@@ -9,6 +9,7 @@ from typing import Any
 
 from gfc.compose.cli import sampler_option_args, sampler_options
 from gfc.errors import GFCError
+from gfc.eval.cli import hold_arg
 
 DATA_DIR = "out/data"
 
@@ -55,6 +56,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--workers", type=int, default=1,
                    help="processes; each evaluates whole models (default 1)")
     sampler_option_args(p)
+    hold_arg(p)
     p.set_defaults(func=run_eval)
 
 
@@ -146,11 +148,12 @@ def run_eval(args: argparse.Namespace) -> int:
     opts = sampler_options(args)
     rep = eval_skills(lib, args.trials, args.seed, args.out, models=args.models,
                       sampler=args.sampler, steps=args.steps, options=opts,
-                      workers=args.workers)
+                      workers=args.workers, hold=args.hold)
     print(f"{'model':28s} {'trials':>6s} {'success':>8s} {'t1':>4s} {'t2':>4s} {'t3':>4s}")
     for r in rep["skills"]:
         print(f"{r['model']:28s} {r['trials']:6d} {r['success']:8.2f} {r['type1']:4d} "
               f"{r['type2']:4d} {r['type3']:4d}")
     print(f"mean success {rep['mean_success']:.3f}, min {rep['min_success']:.3f} "
-          f"({rep['sampler']}, {rep['seconds']:.0f} s) -> {args.out}/skills.json")
+          f"({rep['sampler']}, {rep['hold']} hold, {rep['seconds']:.0f} s) -> "
+          f"{args.out}/skills.json")
     return 0

@@ -141,10 +141,7 @@ def teleport(world: World, poses: dict[str, Array]) -> None:
 def release_hands(world: World, rng: np.random.Generator, p_home: float = 0.25) -> None:
     """Open both grippers at once, forget what they held; send an arm home with p_home."""
     for arm, body in world.arms.items():
-        h = world.held[arm]
-        if h is not None and h.constraint is not None:
-            world.detach(h.constraint)
-        world.held[arm] = None
+        world.drop(arm)
         for j in FINGER_JOINTS:
             pb.resetJointState(body, j, FINGER_OPEN, physicsClientId=world.client)
         world.finger_targets[arm] = FINGER_OPEN
@@ -513,13 +510,13 @@ def hook_grasp(rng: np.random.Generator) -> Array:
 
 # --------------------------------------------------------------------------- one chunk
 class _Chunk:
-    def __init__(self, key: ModelKey, chunk: int, seed: int) -> None:
+    def __init__(self, key: ModelKey, chunk: int, seed: int, hold: str = "friction") -> None:
         self.key = key
         self.rng = np.random.default_rng(seed)
         self.res = ChunkResult(key.name, chunk, seed, {n: [] for n in key.node_names})
         self.res.counts = {s: 0 for s in STATUSES} | {"attempts": 0, "setup_attempts": 0,
                                                       "setup_failures": 0}
-        self.world = World(scene_for(key), seed=int(self.rng.integers(1 << 31)))
+        self.world = World(scene_for(key), seed=int(self.rng.integers(1 << 31)), hold=hold)
 
     def count(self, o: SkillOutcome) -> None:
         c = self.res.counts

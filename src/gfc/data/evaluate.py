@@ -296,12 +296,15 @@ def choose_candidate(checks: list[tuple[bool, bool]]) -> int:
 
 def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: int, *,
                    sampler: str = "sde", steps: int = 50,
-                   options: dict[str, Any] | None = None, bar: tqdm | None = None) -> ModelResult:
+                   options: dict[str, Any] | None = None, bar: tqdm | None = None,
+                   hold: str = "friction") -> ModelResult:
+    """Sample ``entry``'s model in ``trials`` fresh scenes and execute each sample in a world
+    whose grasps hold by ``hold`` (gfc.sim.world.HOLDS)."""
     key: ModelKey = entry.key
     model = lib.model(entry.skill, entry.object, entry.target)
     out = ModelResult(entry.name, entry.skill, entry.object, entry.target)
     base = seed * 7919 + EVAL_SEED_OFFSET + zlib.crc32(entry.name.encode())
-    c = _Chunk(key, -1, base)
+    c = _Chunk(key, -1, base, hold=hold)
     w, obj = c.world, key.obj
     try:
         for t in range(trials):
@@ -393,20 +396,24 @@ def evaluate_model(lib: SkillLibrary, entry: LibraryEntry, trials: int, seed: in
 
 
 def _settings_key(lib: SkillLibrary, trials: int, seed: int, sampler: str, steps: int,
-                  options: dict[str, Any]) -> str:
-    """What a finished model row depends on: a row logged under another key is run again."""
-    return json.dumps({"library": str(lib.root), "trials": trials, "seed": seed,
-                       "sampler": sampler, "steps": steps, "options": options}, sort_keys=True)
+                  options: dict[str, Any], hold: str = "friction") -> str:
+    """What a finished model row depends on: a row logged under another key is run again
+    (rows logged before the hold was a setting were of the friction hold)."""
+    settings = {"library": str(lib.root), "trials": trials, "seed": seed,
+                "sampler": sampler, "steps": steps, "options": options}
+    if hold != "friction":
+        settings["hold"] = hold
+    return json.dumps(settings, sort_keys=True)
 
 
 def _evaluate_in_worker(root: str, name: str, trials: int, seed: int, sampler: str, steps: int,
-                        options: dict[str, Any]) -> dict[str, Any]:
+                        options: dict[str, Any], hold: str) -> dict[str, Any]:
     from gfc.data.library import load_library
 
     lib = load_library(root)
     entry = next(e for e in lib.entries if e.name == name)
     return evaluate_model(lib, entry, trials, seed, sampler=sampler, steps=steps,
-                          options=options).row()
+                          options=options, hold=hold).row()
 
 
 def _read_rows(path: Path, key: str) -> dict[str, dict[str, Any]]:
@@ -423,7 +430,7 @@ def _read_rows(path: Path, key: str) -> dict[str, dict[str, Any]]:
 def eval_skills(lib: SkillLibrary, trials: int, seed: int, out_dir: str | Path, *,
                 models: list[str] | None = None, sampler: str = "sde", steps: int = 50,
                 options: dict[str, Any] | None = None, progress: bool = True,
-                workers: int = 1) -> dict[str, Any]:
+                workers: int = 1, hold: str = "friction") -> dict[str, Any]:
     """Evaluate the library's models (or ``models``) and write ``out_dir/skills.json``.
 
     Each finished model's row is appended to ``out_dir/skills.jsonl`` as it completes, so an
@@ -438,7 +445,7 @@ def eval_skills(lib: SkillLibrary, trials: int, seed: int, out_dir: str | Path, 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     log = out / "skills.jsonl"
-    key = _settings_key(lib, trials, seed, sampler, steps, opts)
+    key = _settings_key(lib, trials, seed, sampler, steps, opts, hold)
     done = _read_rows(log, key)
     todo = [e for e in entries if e.name not in done]
     bar = tqdm(total=trials * len(entries), initial=trials * (len(entries) - len(todo)),
@@ -457,7 +464,7 @@ def eval_skills(lib: SkillLibrary, trials: int, seed: int, out_dir: str | Path, 
             if workers == 1 or len(todo) <= 1:
                 for e in todo:
                     record(evaluate_model(lib, e, trials, seed, sampler=sampler, steps=steps,
-                                          options=opts, bar=bar).row(), fh)
+                                          options=opts, bar=bar, hold=hold).row(), fh)
             else:
                 from concurrent.futures import ProcessPoolExecutor, as_completed
                 from multiprocessing import get_context
@@ -472,7 +479,7 @@ def eval_skills(lib: SkillLibrary, trials: int, seed: int, out_dir: str | Path, 
                                          initializer=_init_worker,
                                          max_tasks_per_child=1) as pool:
                     futs = [pool.submit(_evaluate_in_worker, str(lib.root), e.name, trials,
-                                        seed, sampler, steps, opts) for e in todo]
+                                        seed, sampler, steps, opts, hold) for e in todo]
                     failed: list[BaseException] = []
                     for f in as_completed(futs):
                         exc = f.exception()
@@ -490,7 +497,8 @@ def eval_skills(lib: SkillLibrary, trials: int, seed: int, out_dir: str | Path, 
     rows = [done[e.name] for e in entries]
     succ = [r["success"] for r in rows]
     report = {"trials": trials, "seed": seed, "sampler": sampler, "steps": steps,
-              "sampler_options": opts, "library": str(lib.root), "workers": workers,
+              "sampler_options": opts, "hold": hold, "library": str(lib.root),
+              "workers": workers,
               "mean_success": float(np.mean(succ)) if succ else 0.0,
               "min_success": float(np.min(succ)) if succ else 0.0,
               "seconds": round(time.perf_counter() - t0, 1), "skills": rows}

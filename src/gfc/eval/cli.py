@@ -49,6 +49,17 @@ def _planning_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sampler", choices=sorted(SAMPLERS), default="sde")
     p.add_argument("--steps", type=int, default=50)
     sampler_option_args(p)
+    hold_arg(p)
+
+
+def hold_arg(p: argparse.ArgumentParser) -> None:
+    """How the executing world holds a grasp (`plan --execute`, `eval`, `eval-skills`)."""
+    from gfc.sim import HOLDS
+
+    p.add_argument("--hold", choices=HOLDS, default="firm",
+                   help="how a grasp holds once friction has verified it: 'firm' fixes the "
+                        "object in the hand with a constraint of bounded force until the "
+                        "fingers open; 'friction' leaves it to the pads (default: firm)")
 
 
 def cmd_tasks(args: argparse.Namespace) -> int:
@@ -113,6 +124,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if args.execute or args.render:
         from gfc.sim.render import render_rgb, save_png
 
+        record["hold"] = args.hold
         record["executions"] = []
         for c in plan.candidates[: args.top]:
             frames: list[tuple[int, np.ndarray]] = []
@@ -121,7 +133,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
                 if args.render:
                     frames.append((k, render_rgb(world, 640, 480)))
 
-            ex = execute_plan(plan.compiled, c.sample, seed=args.seed, on_step=keyframe)
+            ex = execute_plan(plan.compiled, c.sample, seed=args.seed, on_step=keyframe,
+                              hold=args.hold)
             steps = [{"step": s.step, "skills": s.skills, "status": s.status,
                       "reason": s.reason} for s in ex.steps]
             record["executions"].append({"rank": c.rank, "success": ex.success,
@@ -155,7 +168,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.trials < 1:
         raise GFCError("--trials must be >= 1")
     cfg = TrialConfig(args.task, args.planner, args.candidates, args.top, args.sampler,
-                      args.steps, sampler_options(args))
+                      args.steps, sampler_options(args), args.hold)
     summary = evaluate(cfg, trials=args.trials, seed=args.seed, out=args.out,
                        workers=args.workers)
     print(format_table(summary))

@@ -153,11 +153,13 @@ def goal_reached(world: World, compiled: CompiledTask) -> tuple[bool, str]:
 
 
 def execute_plan(compiled: CompiledTask, sample: dict[str, np.ndarray], *, seed: int = 0,
-                 on_step: Callable[[int, World], None] | None = None) -> Execution:
-    """Run one candidate (``sample``: node -> (dim,) values) in a fresh world of its scene.
+                 on_step: Callable[[int, World], None] | None = None,
+                 hold: str = "friction") -> Execution:
+    """Run one candidate (``sample``: node -> (dim,) values) in a fresh world of its scene,
+    whose grasps hold by ``hold`` (gfc.sim.world.HOLDS).
     ``on_step(k, world)`` is called before the first step (k = 0) and after each step."""
     ex = Execution()
-    with World(compiled.scene, seed=seed) as world:
+    with World(compiled.scene, seed=seed, hold=hold) as world:
         if on_step is not None:
             on_step(0, world)
         for k, bs in enumerate(compiled.bindings, start=1):

@@ -40,11 +40,15 @@ class TrialConfig:
     steps: int = 50
     #: the sampler's own settings (mcmc: corrector_steps, final_steps, corrector_below)
     options: dict[str, Any] = field(default_factory=dict)
+    #: how the executing world holds a verified grasp (gfc.sim.world.HOLDS)
+    hold: str = "friction"
 
     def key(self) -> dict[str, Any]:
         d = asdict(self)
         if not d["options"]:       # trials recorded before the field existed still match
             del d["options"]
+        if d["hold"] == "friction":   # ... and those recorded before this one (friction)
+            del d["hold"]
         return d
 
 
@@ -79,7 +83,7 @@ def run_trial(task: TaskSpec, planner: Planner, cfg: TrialConfig, seed: int,
     plan: Plan = planner.plan(task, scene, seed)
     executions = []
     for cand in plan.candidates[: cfg.top]:
-        executions.append(execute_plan(plan.compiled, cand.sample, seed=seed))
+        executions.append(execute_plan(plan.compiled, cand.sample, seed=seed, hold=cfg.hold))
     best = best_execution(executions)
     return {
         "trial": index, "seed": seed, "config": cfg.key(),
@@ -128,7 +132,7 @@ def summarise(task: TaskSpec, cfg: TrialConfig, trials: list[dict[str, Any]]) ->
         "task": cfg.task, "planner": cfg.planner, "trials": n,
         "horizon": task.horizon,
         "candidates": cfg.candidates, "top": cfg.top, "sampler": cfg.sampler,
-        "sampler_options": cfg.options, "steps_per_sample": cfg.steps,
+        "sampler_options": cfg.options, "steps_per_sample": cfg.steps, "hold": cfg.hold,
         "success_top1": sum(t["success_top1"] for t in trials) / max(n, 1),
         "success_topk": sum(t["success_topk"] for t in trials) / max(n, 1),
         "plan_seconds_median": float(np.median([t["plan_seconds"] for t in trials])) if n else 0,
@@ -143,7 +147,7 @@ def format_table(summary: dict[str, Any]) -> str:
     lines = [f"{summary['task']} — planner {summary['planner']}, {summary['trials']} trials, "
              f"top-1 {100 * summary['success_top1']:.0f}%, any of top-{summary['top']} "
              f"{100 * summary['success_topk']:.0f}%, median plan "
-             f"{summary['plan_seconds_median']:.2f} s",
+             f"{summary['plan_seconds_median']:.2f} s, {summary.get('hold', 'friction')} hold",
              f"{'step':>4s}  {'skills':48s} {'type1':>5s} {'type2':>5s} {'type3':>5s} "
              f"{'accu. success':>13s}"]
     for r in summary["steps"]:

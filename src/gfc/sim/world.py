@@ -5,8 +5,10 @@ client, plus a :class:`gfc.sim.planning.PlanningScene` (kinematic copy for IK an
 
 Arms are position-controlled along planned joint paths; the fingers are position-controlled with
 a gear constraint (ratio -1) that couples them, as the URDF's mimic tag is ignored by pybullet.
-Grasps are friction grasps. An attachment constraint (:meth:`World.attach`) exists for the one
-place where friction alone is unreliable, and every use is documented where it is made.
+Grasps close by friction. How a grasp then holds is the world's ``hold``: ``"friction"``, the
+pads' friction alone, or ``"firm"``, where a grasp that friction has verified (both fingers on
+the object, and it came up with the hand or stayed in the receiving hand) is then held by a
+fixed constraint of bounded force (:meth:`World.secure`) until the fingers open.
 
 Physics trouble — a blow-up (non-finite state, objects flying off), a step budget exceeded, a
 pybullet error — raises :class:`SimulationFailure`, which every skill executor turns into a
@@ -24,6 +26,7 @@ import pybullet as pb
 
 from gfc import geometry as gm
 from gfc.geometry import Array
+from gfc.sim import HOLDS
 from gfc.sim.arm import (
     ARM_JOINTS,
     EE_LINK,
@@ -42,6 +45,8 @@ from gfc.sim.scene import SceneSpec
 
 DT = 1.0 / 240.0
 GRIP_FORCE = 70.0  # N per finger: the Panda hand's continuous force rating
+#: the firm hold's force bound (N, also N m): the two pads' friction capacity, 2 x 1.5 x 70 N
+FIRM_HOLD_FORCE = 2 * 1.5 * GRIP_FORCE
 VEL_FRACTION = 0.5  # execute at this fraction of the Panda's joint speed limits
 HOLDING_VEL_FRACTION = 0.25  # ... and at this fraction while the arm holds an object
 
@@ -76,7 +81,10 @@ class Recorder:
 
 
 class World:
-    def __init__(self, scene: SceneSpec, seed: int = 0) -> None:
+    def __init__(self, scene: SceneSpec, seed: int = 0, hold: str = "friction") -> None:
+        if hold not in HOLDS:
+            raise ValueError(f"unknown hold {hold!r}: expected one of {', '.join(HOLDS)}")
+        self.hold = hold
         self.scene = scene
         self.rng = np.random.default_rng(seed)
         self.seed = seed
@@ -318,6 +326,10 @@ class World:
         return touched
 
     def set_gripper(self, arm: str, width_each: float, steps: int = 120) -> None:
+        h = self.held[arm]
+        if h is not None and h.constraint is not None and 2 * width_each > self.finger_width(arm):
+            self.detach(h.constraint)   # opening lets go of a firm hold
+            h.constraint = None
         self.finger_targets[arm] = width_each
         self._apply_motors()
         last = self.finger_width(arm)
@@ -345,8 +357,6 @@ class World:
         h = self.held[arm]
         if h is None:
             return "nothing held"
-        if h.constraint is not None:
-            return ""
         X_EO = gm.inverse(self.ee_pose(arm)) @ self.object_pose(h.obj)
         dp, dr = gm.pose_distance(X_EO, h.X_EO)
         axis = KINDS[self.kinds[h.obj]].symmetry_axis
@@ -361,12 +371,25 @@ class World:
             return f"{h.obj} lost contact with the {arm} fingers"
         return ""
 
-    def attach(self, arm: str, obj: str) -> int:
-        """A fixed constraint between the hand and an object at their current relative pose.
+    def secure(self, arm: str) -> None:
+        """Under the firm hold, fix the arm's held object to the hand where it sits now (a
+        grasp friction has verified); under the friction hold, nothing. The constraint's
+        force is bounded (FIRM_HOLD_FORCE): a collision or a blow stronger than the pads'
+        friction still moves the object, and the grip check still measures it."""
+        h = self.held[arm]
+        if self.hold == "firm" and h is not None and h.constraint is None:
+            h.constraint = self.attach(arm, h.obj, FIRM_HOLD_FORCE)
 
-        Only for grasps friction cannot hold reliably; callers document each use.
-        """
-        X_WE = self.ee_pose(arm)
+    def drop(self, arm: str) -> None:
+        """The arm holds nothing any more (its firm hold, if any, removed)."""
+        h = self.held[arm]
+        if h is not None and h.constraint is not None:
+            self.detach(h.constraint)
+        self.held[arm] = None
+
+    def attach(self, arm: str, obj: str, max_force: float = 200.0) -> int:
+        """A fixed constraint between the hand and an object at their current relative pose,
+        of bounded force."""
         X_WO = self.object_pose(obj)
         ls = pb.getLinkState(self.arms[arm], EE_LINK, physicsClientId=self.client)
         # constraint frames are in the link's COM frame and the object's COM (= O) frame
@@ -376,8 +399,7 @@ class World:
         cid = pb.createConstraint(self.arms[arm], EE_LINK, self.objects[obj], -1,
                                   pb.JOINT_FIXED, [0, 0, 0], p, [0, 0, 0], q, [0, 0, 0, 1],
                                   physicsClientId=self.client)
-        pb.changeConstraint(cid, maxForce=200, physicsClientId=self.client)
-        del X_WE
+        pb.changeConstraint(cid, maxForce=max_force, physicsClientId=self.client)
         return cid
 
     def detach(self, cid: int) -> None:

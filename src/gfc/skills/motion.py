@@ -179,7 +179,7 @@ def check_holding(world: World, arm: str) -> None:
     if world.held[arm] is not None:
         why = world.grip_check(arm)
         if why:
-            world.held[arm] = None
+            world.drop(arm)
             raise fail3(why)
 
 

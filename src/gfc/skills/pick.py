@@ -81,11 +81,12 @@ class Pick(Skill):
             straight(world, arm, raised(world.ee_pose(arm), LIFT), None, "lift")
             why = world.grip_check(arm)
             if why:
-                world.held[arm] = None
+                world.drop(arm)
                 raise fail3(why)
             if world.object_pose(obj)[2, 3] < X_WO0[2, 3] + LIFT / 2:
-                world.held[arm] = None
+                world.drop(arm)
                 raise fail3(f"{obj} did not come up with the gripper")
+            world.secure(arm)   # verified by friction: under the firm hold, held by it now
             return ""
 
         return run_guarded("pick", world, body)
@@ -174,6 +175,8 @@ def execute_parallel(world: World, grasps: dict[str, tuple[str, Array]]) -> Skil
         for obj, X in X_WO0.items():
             if world.object_pose(obj)[2, 3] < X[2, 3] + LIFT / 2:
                 raise fail3(f"{obj} did not come up with the grippers")
+        for arm in arms:
+            world.secure(arm)
         return ""
 
     return run_guarded("pick", world, body)

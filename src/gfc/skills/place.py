@@ -170,7 +170,7 @@ class Place(Skill):
             descend = Query((arm,), query.carry, allow((obj, target)), 0.0)
             straight(world, arm, X_WE, descend, "descent")
             open_gripper(world, arm)
-            world.held[arm] = None
+            world.drop(arm)
             X_now = world.ee_pose(arm)
             straight_first(world, arm, [backed_off(X_now, PRE_PLACE * f)
                                         for f in STANDOFF_FRACTIONS], None, "retreat")

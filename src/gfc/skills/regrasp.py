@@ -69,15 +69,16 @@ class ReGrasp(Skill):
             straight(world, arm, X_WG, query, "re-grasp approach")
             close_on(world, arm, obj).flipped = flipped
             open_gripper(world, giver)
-            world.held[giver] = None
+            world.drop(giver)
             X_WE_giver = world.ee_pose(giver)
             straight_first(world, giver, [backed_off(X_WE_giver, RETREAT * f)
                                           for f in STANDOFF_FRACTIONS], None, "giver retreat")
             world.settle(60)
             why = world.grip_check(arm)
             if why:
-                world.held[arm] = None
+                world.drop(arm)
                 raise fail3(why)
+            world.secure(arm)   # the receiving hand held it alone: under the firm hold, fixed
             return ""
 
         return run_guarded("regrasp", world, body)

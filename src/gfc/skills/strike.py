@@ -73,7 +73,7 @@ class Strike(Skill):
             # the deterministic effect: the nail, now driven, is let go by the arm holding it
             for other in world.holder_of(nail):
                 open_gripper(world, other)
-                world.held[other] = None
+                world.drop(other)
                 X_WE = world.ee_pose(other)
                 straight_first(world, other, [backed_off(X_WE, RELEASE_RETREAT * f)
                                               for f in STANDOFF_FRACTIONS], None,
