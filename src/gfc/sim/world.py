@@ -59,7 +59,7 @@ class SimulationFailure(RuntimeError):
 class Held:
     obj: str
     X_EO: Array  # measured right after the grasp closed
-    constraint: int | None = None  # an attachment constraint, where one is used
+    constraint: int | None = None  # the firm hold's constraint (World.secure), while it holds
     #: the hand closed half a turn about its approach axis from the commanded grasp (the
     #: fingers swapped: the same grasp, see gfc.skills.motion.symmetric_grasp); the hand
     #: targets of a plan made for the commanded grasp turn with it (motion.hand_target)
@@ -387,7 +387,7 @@ class World:
             self.detach(h.constraint)
         self.held[arm] = None
 
-    def attach(self, arm: str, obj: str, max_force: float = 200.0) -> int:
+    def attach(self, arm: str, obj: str, max_force: float) -> int:
         """A fixed constraint between the hand and an object at their current relative pose,
         of bounded force."""
         X_WO = self.object_pose(obj)
