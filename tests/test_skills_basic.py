@@ -6,6 +6,7 @@ import pytest
 
 from gfc import geometry as gm
 from gfc.sim import predicates as pr
+from gfc.sim.arm import HOME_Q
 from gfc.sim.scene import ObjectSpec, SceneSpec, make_task_scene, on_table
 from gfc.sim.world import World
 from gfc.skills.base import Status
@@ -551,3 +552,25 @@ def test_firm_hold_passes_from_the_giver_to_the_receiver():
         assert o.ok, o
         assert w.held["left"] is None and _hold_constraints(w) == 1
         assert w.held["right"].constraint is not None  # type: ignore[union-attr]
+
+
+def test_an_idle_arm_in_the_way_of_a_move_goes_home_first(cube_world):
+    w = cube_world
+    X_WE = gm.make((0.45, 0.0, 0.25), gm.rot_x(np.pi))   # between the two bases
+    assert Move.execute(w, "left", gm.inverse(w.X_WB["left"]) @ X_WE).ok
+    q_left = w.arm_q("left")
+    # the right hand to the very spot the idle left hand holds: the left goes home first
+    o = Move.execute(w, "right", gm.inverse(w.X_WB["right"]) @ X_WE)
+    assert o.ok, o
+    assert gm.pose_distance(w.ee_pose("right"), X_WE)[0] < 0.01
+    assert np.max(np.abs(w.arm_q("left") - HOME_Q)) < 0.05
+    assert np.max(np.abs(q_left - HOME_Q)) > 0.3
+    # an arm that holds something is never moved out of the way
+    assert Pick.execute(w, "left", "cube", CUBE_TOP).ok
+    X_WE = gm.make((0.40, 0.05, 0.30), gm.rot_x(np.pi))
+    assert Move.execute(w, "left", gm.inverse(w.X_WB["left"]) @ X_WE).ok
+    q_left = w.arm_q("left")
+    o = Move.execute(w, "right", gm.inverse(w.X_WB["right"]) @ X_WE)
+    assert o.status is Status.TYPE1 and "left" in o.reason, o
+    assert np.max(np.abs(w.arm_q("left") - q_left)) < 0.02
+    assert pr.held_by_w(w, "cube", "left")

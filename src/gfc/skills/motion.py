@@ -13,9 +13,10 @@ from scipy.spatial.transform import Rotation
 
 from gfc import geometry as gm
 from gfc.geometry import Array
-from gfc.sim.arm import FINGER_OPEN, Q_HIGH, Q_LOW
+from gfc.sim.arm import FINGER_OPEN, HOME_Q, Q_HIGH, Q_LOW
 from gfc.sim.objects import KINDS
 from gfc.sim.planning import Query
+from gfc.sim.scene import other_arm
 from gfc.sim.world import HOLDING_VEL_FRACTION, VEL_FRACTION, Held, World
 from gfc.skills.base import PLANNING_TIMEOUT, Failure, Status, fail1, fail2, fail3
 
@@ -152,6 +153,36 @@ def _other_solution(world: World, arm: str, X_WE: Array, query: Query,
         if q is not None and all(np.max(np.abs(q - t)) > OTHER_SOLUTION for t in tried):
             return q
     return None
+
+
+def give_way(world: World, arm: str, X_WE: Array) -> None:
+    """The other arm, if it holds nothing and stands where ``arm`` must go, goes home first.
+
+    It stands in the way where ``arm`` has no collision-free IK solution for X_WE with the
+    other arm as it is, and has one with the other arm at its home configuration. The other
+    arm then takes a planned, collision-checked path home. Where no such path is found, nothing
+    moves, and the caller's own motion reports its failure. A plan gives an arm's gripper
+    poses, not where an idle arm waits between its skills. Without this, Hammer Nail v1's move
+    of the hammer to the hand-over after the strike met the arm that had just let the nail go
+    (5 of the 7 executions that reached it, in 14 trials).
+    """
+    other = other_arm(arm)
+    if other not in world.arms or world.held[other] is not None:
+        return
+    world.sync_planning()
+    query = world.query((arm,))
+    if world.ik(arm, X_WE, query) is not None:
+        return
+    world.sync_planning().set_config({other: HOME_Q}, world.query((other,)))
+    cleared = world.ik(arm, X_WE, query) is not None
+    world.sync_planning()
+    if not cleared:
+        return
+    try:
+        transit(world, other, HOME_Q, world.query((other,)), f"{other} arm's way home")
+    except Failure as exc:
+        if exc.status == Status.TYPE3:
+            raise
 
 
 def reach_standoff(world: World, arm: str, X_WE: Array, distance: float,

@@ -24,7 +24,14 @@ from gfc.skills.base import (
     fail3,
     run_guarded,
 )
-from gfc.skills.motion import _first_that_moves, check_holding, hand_target, reach_held, reaim
+from gfc.skills.motion import (
+    _first_that_moves,
+    check_holding,
+    give_way,
+    hand_target,
+    reach_held,
+    reaim,
+)
 
 RIGID_POS_TOL = 0.01
 RIGID_ROT_TOL = 0.05
@@ -48,6 +55,7 @@ class Move(Skill):
         aimed once more where it arrived off (:func:`gfc.skills.motion.reaim`)."""
         def body() -> str:
             X_WE_plan = world.X_WB[arm] @ np.asarray(X_BE, dtype=float)
+            give_way(world, arm, hand_target(world, arm, X_WE_plan, X_EO))
             X_WE_plan = reach_held(world, arm, X_WE_plan, X_EO, world.query((arm,)), "move")
             reaim(world, arm, X_WE_plan, X_EO, "move")
             check_holding(world, arm)
