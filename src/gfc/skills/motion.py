@@ -290,7 +290,7 @@ def hand_target(world: World, arm: str, X_WE: Array, X_EO: Array | None = None) 
     """The hand pose to command for a planned hand pose X_WE, so that the held object goes
     where the plan has it. With the plan's grasp ``X_EO`` (the object in the gripper's frame
     as the plan has it), the hand is aimed by the object's pose in the fingers now, as Place
-    aims: X_WE X_EO inv(X_EO now); an object that turned or slid in the fingers since the
+    aims (:func:`aimed_target`); an object that turned or slid in the fingers since the
     grasp still arrives at X_WE X_EO, unless that hand pose has no IK. Without it, or
     without IK for it: X_WE, turned half a turn about the approach axis if the hand holds
     its object so turned (Held.flipped). Aimed without this fallback, the two carries to
@@ -299,14 +299,56 @@ def hand_target(world: World, arm: str, X_WE: Array, X_EO: Array | None = None) 
     h = world.held[arm]
     if h is None:
         return X_WE
-    plain = X_WE @ HALF_TURN if h.flipped else X_WE
-    if X_EO is not None:
-        X_EO_now = gm.inverse(world.ee_pose(arm)) @ world.object_pose(h.obj)
-        aimed = X_WE @ np.asarray(X_EO, dtype=float) @ gm.inverse(X_EO_now)
-        # where the aimed pose has no IK at all, the plan's hand pose (turned as above)
-        if world.ik(arm, aimed) is not None:
-            return aimed
-    return plain
+    aimed = aimed_target(world, arm, X_WE, X_EO)
+    return aimed if aimed is not None else _plain(world, arm, X_WE)
+
+
+def _plain(world: World, arm: str, X_WE: Array) -> Array:
+    h = world.held[arm]
+    return X_WE @ HALF_TURN if h is not None and h.flipped else X_WE
+
+
+#: the turns about a held object's symmetry axis an aimed hand pose is chosen from (rad)
+AIM_SPINS = np.linspace(-np.pi, np.pi, 72, endpoint=False)
+
+
+def aimed_target(world: World, arm: str, X_WE: Array, X_EO: Array | None) -> Array | None:
+    """The hand pose that puts the held object at X_WE X_EO (the plan's hand pose and grasp)
+    as it sits in the fingers now: X_WE X_EO inv(X_EO now); None without a grasp or where
+    that pose has no IK. An object symmetric about an axis (the nail's shaft) may arrive
+    turned about it: of those turns, the one whose hand pose is turned least from the
+    plan's (X_WE, half turned for a flipped hold). Aimed at the exact turn, a nail held a
+    quarter or half turn about its shaft from the plan's grasp asked the wrist for that turn
+    and had no IK (Hammer Nail v1: its top 1.1-1.7 cm from the plan's at the strike)."""
+    h = world.held[arm]
+    if h is None or X_EO is None:
+        return None
+    X_EO_now = gm.inverse(world.ee_pose(arm)) @ world.object_pose(h.obj)
+    X_WO = X_WE @ np.asarray(X_EO, dtype=float)
+    axis = KINDS[world.kinds[h.obj]].symmetry_axis
+    if axis is None:
+        aimed = X_WO @ gm.inverse(X_EO_now)
+    else:
+        a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+        R_ref = _plain(world, arm, X_WE)[:3, :3]
+        cands = [X_WO @ gm.make(np.zeros(3), Rotation.from_rotvec(a * t).as_matrix())
+                 @ gm.inverse(X_EO_now) for t in AIM_SPINS]
+        turned = [np.arccos(np.clip((np.trace(R_ref.T @ X[:3, :3]) - 1) / 2, -1, 1))
+                  for X in cands]
+        aimed = cands[int(np.argmin(turned))]
+    return aimed if world.ik(arm, aimed) is not None else None
+
+
+def arrival_error(world: World, obj: str, X_WO: Array) -> tuple[float, float]:
+    """How far (m, rad) the object lies from X_WO, a turn about its symmetry axis (where it
+    has one) not counted: the angle is then the one between the two poses' axes."""
+    X = world.object_pose(obj)
+    axis = KINDS[world.kinds[obj]].symmetry_axis
+    if axis is None:
+        return gm.pose_distance(X, X_WO)
+    a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    dp = float(np.linalg.norm(X[:3, 3] - X_WO[:3, 3]))
+    return dp, float(np.arccos(np.clip((X[:3, :3] @ a) @ (X_WO[:3, :3] @ a), -1.0, 1.0)))
 
 
 #: turns (rad) about a held object's symmetry axis (ObjectKind.symmetry_axis) a Move may give
@@ -366,19 +408,22 @@ REAIM_ROT_TOL = 0.03
 def reaim(world: World, arm: str, X_WE: Array, X_EO: Array | None, what: str) -> None:
     """After a Move to the planned hand pose X_WE, aimed by the plan's grasp ``X_EO``
     (:func:`hand_target`): where the held object lies further than REAIM_POS_TOL /
-    REAIM_ROT_TOL from X_WE X_EO, the hand is aimed again by the object's pose in the fingers
+    REAIM_ROT_TOL from X_WE X_EO (a turn about its symmetry axis not counted:
+    :func:`arrival_error`), the hand is aimed again by the object's pose in the fingers
     now and moved there. A correction that finds no IK or no path leaves the arm where it
     arrived (nothing moved): the Move's outcome is judged from there, as before; a slip on
     the way (Type 3) is the Move's outcome."""
     h = world.held[arm]
     if h is None or X_EO is None:
         return
-    dp, dr = gm.pose_distance(world.object_pose(h.obj), X_WE @ np.asarray(X_EO, dtype=float))
+    dp, dr = arrival_error(world, h.obj, X_WE @ np.asarray(X_EO, dtype=float))
     if dp <= REAIM_POS_TOL and dr <= REAIM_ROT_TOL:
         return
+    aimed = aimed_target(world, arm, X_WE, X_EO)
+    if aimed is None:       # no IK to aim by: the plan's plain pose would put it no nearer
+        return
     try:
-        reach(world, arm, hand_target(world, arm, X_WE, X_EO), world.query((arm,)),
-              f"{what} (aimed again)")
+        reach(world, arm, aimed, world.query((arm,)), f"{what} (aimed again)")
     except Failure as exc:
         if exc.status == Status.TYPE3:      # the object slipped on the way: an outcome
             raise
