@@ -557,7 +557,7 @@ def test_ranking_counts_unmet_constraints() -> None:
     """A candidate the projection left with a violated constraint (weight >= CONSTRAINT_WEIGHT)
     is flagged; lighter factors (preferences) and goals are not constraints."""
     from gfc.compose.analytic import QuadraticEnergy
-    from gfc.eval.planner import constraints_met
+    from gfc.eval.planner import constraints_met, constraints_unmet
     from gfc.graph.core import FactorGraph, Node, SpatialFactor, TemporalFactor
     from gfc.tasks.compile import CONSTRAINT_WEIGHT
 
@@ -571,6 +571,12 @@ def test_ranking_counts_unmet_constraints() -> None:
     layout = FactorGraph(nodes, [prior], [rigid, pref]).compile()
     samples = {"a": np.zeros((3, 2)), "b": np.array([[0.0, 0.0], [0.005, 0.0], [0.1, 0.0]])}
     assert constraints_met(layout, samples).tolist() == [True, True, False]
+    # each violated constraint counts: the ranking prefers the candidate that breaks fewer
+    other = SpatialFactor("tie2", ("a", "b"), QuadraticEnergy(np.array([0.1, 0.0]), 2),
+                          CONSTRAINT_WEIGHT)
+    layout = FactorGraph(nodes, [prior], [rigid, other, pref]).compile()
+    samples = {"a": np.zeros((3, 2)), "b": np.array([[0.0, 0.0], [0.1, 0.0], [0.05, 0.0]])}
+    assert constraints_unmet(layout, samples).tolist() == [1, 1, 2]
 
 
 def test_projection_can_include_the_goals() -> None:

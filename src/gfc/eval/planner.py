@@ -74,12 +74,19 @@ def goal_energies(layout: Layout, result: SampleResult) -> np.ndarray:
 def _terms_met(layout: Layout, samples: dict[str, np.ndarray], keep: Any, tol: float
                ) -> np.ndarray:
     """(N,) bool: every spatial term for which ``keep(term)`` holds within ``tol``."""
+    return _terms_unmet(layout, samples, keep, tol) == 0
+
+
+def _terms_unmet(layout: Layout, samples: dict[str, np.ndarray], keep: Any, tol: float
+                 ) -> np.ndarray:
+    """(N,) int: how many of the spatial terms for which ``keep(term)`` holds are further
+    than ``tol`` from satisfied."""
     xf = _full(layout, samples)
-    ok = torch.ones(xf.shape[0], dtype=torch.bool)
+    n = torch.zeros(xf.shape[0], dtype=torch.long)
     for term in layout.spatial:
         if keep(term):
-            ok &= term.energy.energy(xf[:, term.idx]).detach() <= tol
-    return ok.numpy()
+            n += (term.energy.energy(xf[:, term.idx]).detach() > tol).long()
+    return n.numpy()
 
 
 def constraints_met(layout: Layout, samples: dict[str, np.ndarray],
@@ -89,6 +96,13 @@ def constraints_met(layout: Layout, samples: dict[str, np.ndarray],
     within ``tol`` of satisfied. After the projection a violated one is a conflict the plan
     cannot resolve (two grasps too close on the handle for the hand-over distance, say)."""
     return _terms_met(layout, samples, lambda t: not t.goal and t.weight >= min_weight, tol)
+
+
+def constraints_unmet(layout: Layout, samples: dict[str, np.ndarray],
+                      min_weight: float = CONSTRAINT_WEIGHT, tol: float = CONSTRAINT_TOL
+                      ) -> np.ndarray:
+    """(N,) int: how many constraints (see :func:`constraints_met`) each candidate violates."""
+    return _terms_unmet(layout, samples, lambda t: not t.goal and t.weight >= min_weight, tol)
 
 
 def checks_met(compiled: CompiledTask, layout: Layout, samples: dict[str, np.ndarray],
@@ -376,13 +390,17 @@ class GFCPlanner:
         energy = goal_energies(layout, res)
         clear = handovers_clear(compiled, res.samples)
         placeable = placements_clear(compiled, res.samples)
-        met = constraints_met(layout, res.samples)
+        unmet = constraints_unmet(layout, res.samples)
+        met = unmet == 0
         reach = grippers_reachable(compiled, res.samples)
         checked = checks_met(compiled, layout, res.samples)
         # goal satisfaction first among the candidates that fail fewest of the geometric
-        # checks: meeting grippers clear, placing grippers clear of the table, constraints
-        # met, gripper poses in the arms' reach, the task's checks met
-        failed = (~clear).astype(int) + (~placeable) + (~met) + (~reach) + (~checked)
+        # checks: meeting grippers clear, placing grippers clear of the table, each
+        # constraint met (one check each: over 3 Hammer Nail v1 scenes, 18 of the 30
+        # candidates left 5-12 constraints unmet, and when all of them counted as one check,
+        # one with 7 unmet and its goal unmet (energy 9.1) ranked first), gripper poses in the
+        # arms' reach, the task's checks met
+        failed = (~clear).astype(int) + (~placeable) + unmet + (~reach) + (~checked)
         # among equally good candidates (goal met, or equal goal energy) the one the skill
         # models find most typical of their data
         typical = denoising_errors(layout, res.samples, seed=seed)
