@@ -69,6 +69,26 @@ def test_placing_the_hammer_keeps_its_footprint_inside_the_box() -> None:
     assert f.nodes[0] in place[0].nodes
 
 
+def test_a_lid_put_back_on_its_box_is_placed_centred_on_it() -> None:
+    """Hammer Nail v1's last place, the lid onto box1, constrains its placement (the action,
+    in the box's support frame) to the cover pose: met there, violated 7 cm off centre."""
+    import torch
+
+    from gfc.sim.predicates import cover_pose_T
+
+    task = load_task(task_path("hammer_nail_v1"))
+    ct = compile_task(task, make_task_scene(task.scene, 0), StubLibrary())
+    (f,) = [f for f in ct.graph.spatial if f.name == "lid covers box1 @15"]
+    (b,) = ct.bindings[14]
+    assert str(b.call) == "place(left, lid, box1)" and f.nodes == (b.action,)
+    X = cover_pose_T("lid", ct.scene.object("box1").kind)
+    off = gm.make((0.07, 0.0, 0.0)) @ X
+    e = f.energy.energy(torch.as_tensor(np.stack([gm.pose_to_vec9(X), gm.pose_to_vec9(off)])))
+    assert float(e[0]) == 0.0 and float(e[1]) > 1e-3
+    # the lid taken off and set on the table is not constrained so
+    assert not [f for f in ct.graph.spatial if f.name.startswith("lid covers") and "@2" in f.name]
+
+
 def test_hand_over_grasps_keep_each_hand_on_its_own_arms_side() -> None:
     """Hammer Place's hand-over ties the hammer as the giver holds it, the giver's (left) grasp
     and the receiving (right) one: free when the left grasp is 6 cm or more left of the right

@@ -48,7 +48,7 @@ from gfc.compose.spatial import (
 from gfc.errors import GFCError, SpecError
 from gfc.graph.core import FactorGraph, FrameMap, Node, SpatialFactor, TemporalFactor
 from gfc.sim.objects import KINDS, WALL
-from gfc.sim.predicates import BOX_INNER, in_box, support_frame
+from gfc.sim.predicates import BOX_INNER, cover_pose_T, in_box, support_frame
 from gfc.sim.scene import ObjectSpec, SceneSpec, other_arm
 from gfc.skills.place import covering
 from gfc.tasks.spec import (
@@ -98,6 +98,8 @@ BASE_FOOTPRINT = ((-0.041, 0.0), (0.117, 0.099))
 #: clearance over a box's floor (GripperAbove) was met by placing the hammer 5 cm up in the air
 #: (19 of 20 candidates), to drop it, rather than by a grasp that can set it down
 PLACE_Z = (0.005, 0.01)
+#: m a lid covering a box may lie off the box's centre (the covers predicate allows 1.5 cm)
+COVER_TOL = 0.005
 GRIPPER_MARGIN = 0.01     # m between a gripper and an object the other arm holds
 #: m (in the plane) from an object to be picked within which a box's walls are kept clear of
 #: the grasping hand and wrist (the wrist box reaches 26.5 cm behind the grasp frame)
@@ -719,6 +721,17 @@ class _Builder:
                     f"{c.args['obj']} clear of {c.args['target']}'s walls @{c.step}",
                     (b.nodes["effect_obj"],),
                     footprint_inside(self.scene, c.args["target"], kind), CONSTRAINT_WEIGHT))
+        elif c.skill == "place" and b.action and covering(self.kinds[c.args["obj"]],
+                                                          self.kinds[c.args["target"]]):
+            # a lid placed on a box covers it: the placement (the action, X_TO in the box's
+            # support frame) centred on the box, set down on its rim. Without it, in Hammer
+            # Nail v1 the lid's return (its last step) was planned 7 cm off the box's centre
+            # and came to rest off it (all 3 executions that reached it, at f4f873f)
+            z = float(cover_pose_T(self.kinds[c.args["obj"]], self.kinds[c.args["target"]])[2, 3])
+            self.graph.spatial.append(SpatialFactor(
+                f"{c.args['obj']} covers {c.args['target']} @{c.step}", (b.action,),
+                InRegion((-COVER_TOL, -COVER_TOL, z - PLACE_Z[0]),
+                         (COVER_TOL, COVER_TOL, z + PLACE_Z[1])), CONSTRAINT_WEIGHT))
         elif c.skill == "strike":
             # the hand that holds the struck object keeps below its top, where the face comes
             # down: of 20 Hammer Nail candidates (2 scenes), 14 held the nail from above at
