@@ -423,28 +423,6 @@ def test_two_handed_grasps_apart_by_the_grippers_geometry() -> None:
 
 
 @pytest.mark.slow
-def test_a_move_takes_its_object_to_the_plans_object_node() -> None:
-    """A single-arm Move aims its object at the plan's object node after the move, which
-    the next factors read (Strike's alignment), not at the target hand pose with the earlier
-    grasp, where the projection left the carry's tie short of exact (here by 2 cm)."""
-    from gfc.eval.execute import execute_plan
-    from gfc.skills.scripted import HAMMER_NEAR_HEAD, HANDOVER_X_WO
-
-    task = load_task(task_path("hammer_place"))
-    ct = compile_task(task, make_task_scene("hammer_place", 0), StubLibrary())
-    pick, move = ct.bindings[0][0], ct.bindings[1][0]
-    sample = {n: np.zeros(ct.graph.nodes[n].dim) for n in ct.graph.free_nodes()}
-    sample[pick.action] = gm.pose_to_vec9(HAMMER_NEAR_HEAD)
-    sample[move.action] = gm.pose_to_vec9(HANDOVER_X_WO @ HAMMER_NEAR_HEAD)  # X_WE, world
-    X_node = gm.make((0.0, 0.02, 0.0)) @ HANDOVER_X_WO
-    sample[move.nodes["effect_obj"]] = gm.pose_to_vec9(X_node)
-    poses = {}
-    ex = execute_plan(ct, sample, on_step=lambda k, w: poses.update({k: w.object_pose("hammer")}))
-    assert [s.status for s in ex.steps[:2]] == ["success"] * 2, ex.steps
-    assert gm.pose_distance(poses[2], X_node)[0] < 0.006
-    assert gm.pose_distance(poses[2], HANDOVER_X_WO)[0] > 0.012
-
-
 def test_hand_set_parameters_execute_pot_reorient() -> None:
     """Through the planner's execution path, a two-arm carry reads its move targets with the
     grasps the plan assumed (the pick actions), and reaches the goal yaw."""

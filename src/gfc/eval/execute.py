@@ -78,7 +78,7 @@ def _execute_call(world: World, b: StepBinding, sample: dict[str, np.ndarray],
         return Place.execute(world, c.arm, c_args["obj"], c_args["target"], p)
     if c.skill == "move":
         # aimed so that the held object arrives where the plan has it (hand_target)
-        grasps = _arrival_grasps(compiled, [b], sample) if compiled is not None else None
+        grasps = _planned_grasps(compiled, [b], sample) if compiled is not None else None
         return Move.execute(world, c.arm, p, None if grasps is None else grasps[c.arm])
     if c.skill == "regrasp":
         return ReGrasp.execute(world, c.arm, c_args["obj"], p)
@@ -106,25 +106,6 @@ def _planned_grasps(compiled: CompiledTask, bs: list[StepBinding],
     return out
 
 
-def _arrival_grasps(compiled: CompiledTask, bs: list[StepBinding],
-                    sample: dict[str, np.ndarray]) -> dict[str, np.ndarray] | None:
-    """X_EO per arm that puts each held object where the plan has it after its move: the
-    plan's object node after the move, in the frame of the move's target (its action), or
-    None if a move does not produce one. The factors after a move (Strike's alignment, the
-    next skill's pre-condition) read that object node. Aimed by the grasp before the move
-    instead (:func:`_planned_grasps`), the object arrived where the plan's target hand pose
-    and the earlier grasp put it, and these differ where the projection left a carry's tie
-    short of exact: at Hammer Nail v1's strike, the hammer's face and the nail's top came to
-    lie 2.1-3.3 cm apart in 7 of 20 executions, where the plans had them 0.6-1.2 cm apart."""
-    out = {}
-    for b in bs:
-        if b.action is None or "effect_obj" not in b.nodes:
-            return None
-        out[b.call.arm] = gm.inverse(compiled.node_pose(b.action, sample)) \
-            @ compiled.node_pose(b.nodes["effect_obj"], sample)
-    return out
-
-
 def _execute_step(world: World, bs: list[StepBinding], sample: dict[str, np.ndarray],
                   compiled: CompiledTask | None = None) -> SkillOutcome:
     from gfc.skills.move import Move
@@ -138,9 +119,7 @@ def _execute_step(world: World, bs: list[StepBinding], sample: dict[str, np.ndar
     if len(bs) == 2 and skills == {"move"}:
         # a carry reads its targets with the grasps the plan assumed, not the measured ones;
         # two objects: each hand aimed so that its object arrives where the plan has it
-        shared = len({b.call.args.get("obj") for b in bs}) == 1
-        planned = _planned_grasps if shared else _arrival_grasps
-        grasps = planned(compiled, bs, sample) if compiled is not None else None
+        grasps = _planned_grasps(compiled, bs, sample) if compiled is not None else None
         return Move.execute_parallel(world, {b.call.arm: params_of(b, sample[b.action], world)
                                              for b in bs}, X_EO=grasps)
     out = None
