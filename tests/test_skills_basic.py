@@ -577,12 +577,13 @@ def test_an_idle_arm_in_the_way_of_a_move_goes_home_first(cube_world):
 
 
 class _HeldNail:
-    """Just what the aim reads of a world: a left hand at X_WE holding a nail at X_WO."""
+    """Just what the aim reads of a world: a left hand at X_WE holding a nail at X_WO, and
+    an IK that solves the poses ``solvable(X)`` accepts."""
 
-    def __init__(self, X_WE, X_WO, ik_ok=True):
+    def __init__(self, X_WE, X_WO, solvable=lambda X: True):
         from gfc.sim.world import Held
 
-        self.X_WE, self.X_WO, self.ik_ok = X_WE, X_WO, ik_ok
+        self.X_WE, self.X_WO, self.solvable = X_WE, X_WO, solvable
         self.held = {"left": Held("nail", gm.inverse(X_WE) @ X_WO)}
         self.kinds = {"nail": "nail"}
 
@@ -593,40 +594,45 @@ class _HeldNail:
         return self.X_WO
 
     def ik(self, arm, X, query=None):
-        return np.zeros(7) if self.ik_ok else None
+        return np.zeros(7) if self.solvable(X) else None
 
     def query(self, arms):
         return None
 
 
 def test_a_nail_is_aimed_modulo_a_turn_about_its_shaft(monkeypatch):
-    # the nail sits in the fingers a quarter turn about its shaft from the plan's grasp: the
-    # aimed hand pose puts its shaft where the plan has it without turning the wrist a quarter
-    # turn, and a turn about the shaft alone is no error to aim again for
+    # the nail sits in the fingers a quarter turn about its shaft from the plan's grasp. The
+    # exact aim turns the wrist a quarter turn; where that has no IK, the aim puts the shaft
+    # where the plan has it with the hand as the plan has it. A turn about the shaft alone is
+    # no error to aim again for
     from gfc.skills import motion
 
     X_EO_plan = gm.make((0.0, 0.0, 0.03), gm.rot_y(np.pi / 2))  # across the fingers
     X_EO_now = X_EO_plan @ gm.make((0.0, 0.0, 0.004), gm.rot_z(np.pi / 2))
     X_WE_now = gm.make((0.5, 0.1, 0.3), gm.rot_x(np.pi))
-    w = _HeldNail(X_WE_now, X_WE_now @ X_EO_now)
     X_WE_plan = gm.make((0.45, 0.2, 0.25), gm.rot_z(0.3) @ gm.rot_x(np.pi))
+    exact = X_WE_plan @ X_EO_plan @ gm.inverse(X_EO_now)
+    assert gm.pose_distance(exact, X_WE_plan)[1] > 1.4                # the premise
+    w = _HeldNail(X_WE_now, X_WE_now @ X_EO_now)
+    assert np.allclose(motion.aimed_target(w, "left", X_WE_plan, X_EO_plan), exact)
+    w.solvable = lambda X: gm.pose_distance(X, X_WE_plan)[1] < 1.0   # the wrist's limit
     aimed = motion.aimed_target(w, "left", X_WE_plan, X_EO_plan)
-    X_WO_arrived = aimed @ X_EO_now
-    dp, dr = motion.arrival_error(w.__class__(aimed, X_WO_arrived), "nail",
+    dp, dr = motion.arrival_error(_HeldNail(aimed, aimed @ X_EO_now), "nail",
                                   X_WE_plan @ X_EO_plan)
     assert dp < 1e-6 and dr < 1e-6, (dp, dr)
     assert gm.pose_distance(aimed, X_WE_plan)[1] < np.deg2rad(3)
-    exact = X_WE_plan @ X_EO_plan @ gm.inverse(X_EO_now)       # the wrist turned a quarter
-    assert gm.pose_distance(exact, X_WE_plan)[1] > 1.4
+    w.solvable = lambda X: False
+    assert motion.aimed_target(w, "left", X_WE_plan, X_EO_plan) is None
     spun = X_WE_plan @ X_EO_plan @ gm.make(np.zeros(3), gm.rot_z(1.0))
     assert motion.arrival_error(_HeldNail(X_WE_plan, spun), "nail", X_WE_plan @ X_EO_plan) \
         == pytest.approx((0.0, 0.0), abs=1e-6)
     # arrived 2 cm off, and no IK to aim by: aimed again, nothing moves (no plain fallback)
     reached = []
     monkeypatch.setattr(motion, "reach", lambda *a, **k: reached.append(a))
-    off = _HeldNail(X_WE_plan, gm.make((0.02, 0.0, 0.0)) @ X_WE_plan @ X_EO_plan, ik_ok=False)
+    off = _HeldNail(X_WE_plan, gm.make((0.02, 0.0, 0.0)) @ X_WE_plan @ X_EO_plan,
+                    solvable=lambda X: False)
     motion.reaim(off, "left", X_WE_plan, X_EO_plan, "move")
     assert not reached
-    off.ik_ok = True
+    off.solvable = lambda X: True
     motion.reaim(off, "left", X_WE_plan, X_EO_plan, "move")
     assert len(reached) == 1

@@ -308,35 +308,38 @@ def _plain(world: World, arm: str, X_WE: Array) -> Array:
     return X_WE @ HALF_TURN if h is not None and h.flipped else X_WE
 
 
-#: the turns about a held object's symmetry axis an aimed hand pose is chosen from (rad)
-AIM_SPINS = np.linspace(-np.pi, np.pi, 72, endpoint=False)
+#: the turns about a held object's symmetry axis an aimed hand pose may take (rad), and how
+#: many of them, least turned from the plan's hand first, are tried for IK after the exact aim
+AIM_SPINS = np.linspace(-np.pi, np.pi, 16, endpoint=False)
+AIM_SPIN_TRIES = 4
 
 
 def aimed_target(world: World, arm: str, X_WE: Array, X_EO: Array | None) -> Array | None:
     """The hand pose that puts the held object at X_WE X_EO (the plan's hand pose and grasp)
     as it sits in the fingers now: X_WE X_EO inv(X_EO now); None without a grasp or where
-    that pose has no IK. An object symmetric about an axis (the nail's shaft) may arrive
-    turned about it: of those turns, the one whose hand pose is turned least from the
-    plan's (X_WE, half turned for a flipped hold). Aimed at the exact turn, a nail held a
-    quarter or half turn about its shaft from the plan's grasp asked the wrist for that turn
-    and had no IK (Hammer Nail v1: its top 1.1-1.7 cm from the plan's at the strike)."""
+    no such pose has IK. An object symmetric about an axis (the nail's shaft) may arrive
+    turned about it: where the exact aim has no IK, the AIM_SPIN_TRIES turns (of AIM_SPINS)
+    whose hand poses are turned least from the plan's (X_WE, half turned for a flipped hold)
+    are tried in turn. Without them, a nail held turned about its shaft from the plan's
+    grasp asked the wrist for that turn, had no IK, and went by the plan's hand pose
+    (Hammer Nail v1: its top 1.1-1.7 cm from the plan's at the strike, in 3 of 8 replayed
+    strikes)."""
     h = world.held[arm]
     if h is None or X_EO is None:
         return None
     X_EO_now = gm.inverse(world.ee_pose(arm)) @ world.object_pose(h.obj)
     X_WO = X_WE @ np.asarray(X_EO, dtype=float)
+    aims = [X_WO @ gm.inverse(X_EO_now)]
     axis = KINDS[world.kinds[h.obj]].symmetry_axis
-    if axis is None:
-        aimed = X_WO @ gm.inverse(X_EO_now)
-    else:
+    if axis is not None:
         a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
         R_ref = _plain(world, arm, X_WE)[:3, :3]
-        cands = [X_WO @ gm.make(np.zeros(3), Rotation.from_rotvec(a * t).as_matrix())
-                 @ gm.inverse(X_EO_now) for t in AIM_SPINS]
+        spun = [X_WO @ gm.make(np.zeros(3), Rotation.from_rotvec(a * t).as_matrix())
+                @ gm.inverse(X_EO_now) for t in AIM_SPINS]
         turned = [np.arccos(np.clip((np.trace(R_ref.T @ X[:3, :3]) - 1) / 2, -1, 1))
-                  for X in cands]
-        aimed = cands[int(np.argmin(turned))]
-    return aimed if world.ik(arm, aimed) is not None else None
+                  for X in spun]
+        aims += [spun[i] for i in np.argsort(turned)[:AIM_SPIN_TRIES]]
+    return next((X for X in aims if world.ik(arm, X) is not None), None)
 
 
 def arrival_error(world: World, obj: str, X_WO: Array) -> tuple[float, float]:
