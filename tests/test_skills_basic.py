@@ -603,8 +603,7 @@ class _HeldNail:
 def test_a_nail_is_aimed_modulo_a_turn_about_its_shaft(monkeypatch):
     # the nail sits in the fingers a quarter turn about its shaft from the plan's grasp. The
     # exact aim turns the wrist a quarter turn; where that has no IK, the aim puts the shaft
-    # where the plan has it with the hand as the plan has it. A turn about the shaft alone is
-    # no error to aim again for
+    # where the plan has it with the hand as the plan has it
     from gfc.skills import motion
 
     X_EO_plan = gm.make((0.0, 0.0, 0.03), gm.rot_y(np.pi / 2))  # across the fingers
@@ -617,15 +616,12 @@ def test_a_nail_is_aimed_modulo_a_turn_about_its_shaft(monkeypatch):
     assert np.allclose(motion.aimed_target(w, "left", X_WE_plan, X_EO_plan), exact)
     w.solvable = lambda X: gm.pose_distance(X, X_WE_plan)[1] < 1.0   # the wrist's limit
     aimed = motion.aimed_target(w, "left", X_WE_plan, X_EO_plan)
-    dp, dr = motion.arrival_error(_HeldNail(aimed, aimed @ X_EO_now), "nail",
-                                  X_WE_plan @ X_EO_plan)
-    assert dp < 1e-6 and dr < 1e-6, (dp, dr)
+    X_arrived, X_planned = aimed @ X_EO_now, X_WE_plan @ X_EO_plan   # the nail's poses
+    assert np.allclose(X_arrived[:3, 3], X_planned[:3, 3])            # the same shaft
+    assert np.allclose(X_arrived[:3, 2], X_planned[:3, 2])
     assert gm.pose_distance(aimed, X_WE_plan)[1] < np.deg2rad(3)
     w.solvable = lambda X: False
     assert motion.aimed_target(w, "left", X_WE_plan, X_EO_plan) is None
-    spun = X_WE_plan @ X_EO_plan @ gm.make(np.zeros(3), gm.rot_z(1.0))
-    assert motion.arrival_error(_HeldNail(X_WE_plan, spun), "nail", X_WE_plan @ X_EO_plan) \
-        == pytest.approx((0.0, 0.0), abs=1e-6)
     # arrived 2 cm off, and no IK to aim by: aimed again, nothing moves (no plain fallback)
     reached = []
     monkeypatch.setattr(motion, "reach", lambda *a, **k: reached.append(a))

@@ -342,18 +342,6 @@ def aimed_target(world: World, arm: str, X_WE: Array, X_EO: Array | None) -> Arr
     return next((X for X in aims if world.ik(arm, X) is not None), None)
 
 
-def arrival_error(world: World, obj: str, X_WO: Array) -> tuple[float, float]:
-    """How far (m, rad) the object lies from X_WO, a turn about its symmetry axis (where it
-    has one) not counted: the angle is then the one between the two poses' axes."""
-    X = world.object_pose(obj)
-    axis = KINDS[world.kinds[obj]].symmetry_axis
-    if axis is None:
-        return gm.pose_distance(X, X_WO)
-    a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
-    dp = float(np.linalg.norm(X[:3, 3] - X_WO[:3, 3]))
-    return dp, float(np.arccos(np.clip((X[:3, :3] @ a) @ (X_WO[:3, :3] @ a), -1.0, 1.0)))
-
-
 #: turns (rad) about a held object's symmetry axis (ObjectKind.symmetry_axis) a Move may give
 #: the object where the plan's hand pose has no collision-free IK solution, nearest first; an
 #: object that only some turns about its z axis map onto itself gets those (ObjectKind.turns)
@@ -411,15 +399,15 @@ REAIM_ROT_TOL = 0.03
 def reaim(world: World, arm: str, X_WE: Array, X_EO: Array | None, what: str) -> None:
     """After a Move to the planned hand pose X_WE, aimed by the plan's grasp ``X_EO``
     (:func:`hand_target`): where the held object lies further than REAIM_POS_TOL /
-    REAIM_ROT_TOL from X_WE X_EO (a turn about its symmetry axis not counted:
-    :func:`arrival_error`), the hand is aimed again by the object's pose in the fingers
-    now and moved there. A correction that finds no IK or no path leaves the arm where it
-    arrived (nothing moved): the Move's outcome is judged from there, as before; a slip on
-    the way (Type 3) is the Move's outcome."""
+    REAIM_ROT_TOL from X_WE X_EO, the hand is aimed again by the object's pose in the
+    fingers now (:func:`aimed_target`) and moved there. A correction that finds no IK (the
+    plan's plain hand pose is not tried: it puts the object no nearer) or no path leaves
+    the arm where it arrived (nothing moved): the Move's outcome is judged from there, as
+    before; a slip on the way (Type 3) is the Move's outcome."""
     h = world.held[arm]
     if h is None or X_EO is None:
         return
-    dp, dr = arrival_error(world, h.obj, X_WE @ np.asarray(X_EO, dtype=float))
+    dp, dr = gm.pose_distance(world.object_pose(h.obj), X_WE @ np.asarray(X_EO, dtype=float))
     if dp <= REAIM_POS_TOL and dr <= REAIM_ROT_TOL:
         return
     aimed = aimed_target(world, arm, X_WE, X_EO)
