@@ -291,7 +291,8 @@ def hand_target(world: World, arm: str, X_WE: Array, X_EO: Array | None = None) 
     where the plan has it. With the plan's grasp ``X_EO`` (the object in the gripper's frame
     as the plan has it), the hand is aimed by the object's pose in the fingers now, as Place
     aims (:func:`aimed_target`); an object that turned or slid in the fingers since the
-    grasp still arrives at X_WE X_EO, unless that hand pose has no IK. Without it, or
+    grasp still arrives at X_WE X_EO (a nail perhaps turned about its shaft), unless no such
+    hand pose has IK. Without it, or
     without IK for it: X_WE, turned half a turn about the approach axis if the hand holds
     its object so turned (Held.flipped). Aimed without this fallback, the two carries to
     Hammer Nail's strike lacked IK 14 times in 71 executions (40 trials), against 7 in 66
@@ -322,8 +323,8 @@ def aimed_target(world: World, arm: str, X_WE: Array, X_EO: Array | None) -> Arr
     whose hand poses are turned least from the plan's (X_WE, half turned for a flipped hold)
     are tried in turn. Without them, a nail held turned about its shaft from the plan's
     grasp asked the wrist for that turn, had no IK, and went by the plan's hand pose
-    (Hammer Nail v1: its top 1.1-1.7 cm from the plan's at the strike, in 3 of 8 replayed
-    strikes)."""
+    (Hammer Nail v1: its top 1.1-1.7 cm from the plan's at all 3 strikes traced in one
+    replay of saved plans)."""
     h = world.held[arm]
     if h is None or X_EO is None:
         return None
