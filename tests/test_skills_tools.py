@@ -195,9 +195,11 @@ def test_a_move_turns_the_nail_about_its_shaft_where_the_planned_hand_pose_has_n
     """The plan's hand pose for the carried nail is refused (as one without a collision-free
     IK solution): the Move puts the nail at the plan's pose turned about its shaft, its tip
     and top where the plan has them; the hammer, which has no such axis, has no turned
-    poses."""
+    poses. The aim's own turns of the nail, tried where its exact aim has no IK, are
+    switched off here (they are tested in test_skills_basic)."""
     from gfc.skills import motion
 
+    monkeypatch.setattr(motion, "AIM_SPIN_TRIES", 0)
     with _strike_world() as w:
         side = gm.make((0.0, 0.0, 0.0), gm.rot_y(np.pi / 2))
         assert Pick.execute(w, "left", "nail", side).ok
