@@ -309,6 +309,13 @@ def _plain(world: World, arm: str, X_WE: Array) -> Array:
     return X_WE @ HALF_TURN if h is not None and h.flipped else X_WE
 
 
+def turned_about(axis: Array | tuple[float, ...], angle: float) -> Array:
+    """The turn by ``angle`` (rad) about ``axis`` through the object frame's origin, as a
+    pose in that frame (right-multiply an object pose by it)."""
+    a = np.asarray(axis, dtype=float)
+    return gm.make(np.zeros(3), Rotation.from_rotvec(a / np.linalg.norm(a) * angle).as_matrix())
+
+
 #: the turns about a held object's symmetry axis an aimed hand pose may take (rad), and how
 #: many of them, least turned from the plan's hand first, are tried for IK after the exact aim
 AIM_SPINS = np.linspace(-np.pi, np.pi, 16, endpoint=False)
@@ -333,13 +340,10 @@ def aimed_target(world: World, arm: str, X_WE: Array, X_EO: Array | None) -> Arr
     aims = [X_WO @ gm.inverse(X_EO_now)]
     axis = KINDS[world.kinds[h.obj]].symmetry_axis
     if axis is not None:
-        a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
         R_ref = _plain(world, arm, X_WE)[:3, :3]
-        spun = [X_WO @ gm.make(np.zeros(3), Rotation.from_rotvec(a * t).as_matrix())
-                @ gm.inverse(X_EO_now) for t in AIM_SPINS]
-        turned = [np.arccos(np.clip((np.trace(R_ref.T @ X[:3, :3]) - 1) / 2, -1, 1))
-                  for X in spun]
-        aims += [spun[i] for i in np.argsort(turned)[:AIM_SPIN_TRIES]]
+        spun = [X_WO @ turned_about(axis, t) @ gm.inverse(X_EO_now) for t in AIM_SPINS]
+        turns = [gm.rotation_angle(R_ref, X[:3, :3]) for X in spun]
+        aims += [spun[i] for i in np.argsort(turns)[:AIM_SPIN_TRIES]]
     return next((X for X in aims if world.ik(arm, X) is not None), None)
 
 
@@ -370,9 +374,7 @@ def spun_plans(world: World, arm: str, X_WE: Array, X_EO: Array | None = None) -
     X_EO_ref = (gm.inverse(world.ee_pose(arm)) @ world.object_pose(h.obj) if X_EO is None
                 else np.asarray(X_EO, dtype=float))
     X_WO = X_WE @ X_EO_ref
-    axis = axis / np.linalg.norm(axis)
-    return [X_WE] + [X_WO @ gm.make(np.zeros(3), Rotation.from_rotvec(axis * t).as_matrix())
-                     @ gm.inverse(X_EO_ref) for t in angles]
+    return [X_WE] + [X_WO @ turned_about(axis, t) @ gm.inverse(X_EO_ref) for t in angles]
 
 
 def reach_held(world: World, arm: str, X_WE: Array, X_EO: Array | None, query: Query,
