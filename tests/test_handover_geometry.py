@@ -402,6 +402,7 @@ def test_grasp_on_a_ring_wall_closes_across_it() -> None:
     slipped = gm.grasp_frame((-0.011, 0.057, 0.048), (0.0, -0.22, -0.98), (-1.0, 0.05, -0.01))
     got = _e(holding, slipped)
     holding.sq = holding.sq * 0.0                   # no ring segments: the energy before
+    holding.square_cos = None                       # (nor the squareness they are exempt from)
     before = _e(holding, slipped)
     assert before <= CONSTRAINT_TOL < 10 * CONSTRAINT_TOL < got
     u = slipped[:2, 3] - centre[:2]
@@ -514,3 +515,73 @@ def test_footprint_inside_agrees_with_the_simulators_in_box_test() -> None:
         inside += ok
     assert agree == 300
     assert 30 < inside < 270
+
+
+def test_grasp_on_a_bar_closes_square_across_it() -> None:
+    """A grasp of the hammer's handle from above, its fingers across the handle, costs
+    nothing, and so does one rolled 10 degrees about the handle or turned 40 degrees about its
+    own approach axis (the pads still flat on the handle's sides). Rolled 40 degrees about the
+    handle — the fingers on two of its edges, the grasp that fell out of the receiving hand
+    at Hammer Place's hand-overs — it costs the squared shortfall of |cos| to the nearest
+    side over SQUEEZE_LEVER, above the ranking's tolerance. A cube (no long axis) is held
+    square across any pair of faces."""
+    from gfc.compose.spatial import SQUEEZE_LEVER
+    from gfc.eval.planner import CONSTRAINT_TOL
+    from gfc.geometry import POS_SCALE
+    from gfc.sim.objects import KINDS
+    from gfc.tasks.compile import GRASP_SQUARE_COS, grasp_clear
+
+    k = KINDS["hammer"]
+    handle = next(p for p in k.parts if p.name == "handle")
+    X_OP = k.part_pose_O(handle)
+    holding = grasp_clear("hammer")
+
+    def on_handle(roll_deg: float, yaw_deg: float = 0.0) -> np.ndarray:
+        # E 1 cm under the handle's top face, approaching down, then rolled about the
+        # handle's axis (x) through its centre line and turned about E's own z
+        R = gm.rot_x(np.deg2rad(roll_deg)) @ gm.rot_x(np.pi) @ gm.rot_z(np.deg2rad(yaw_deg))
+        p = gm.rot_x(np.deg2rad(roll_deg)) @ np.array([0.0, 0.0, handle.size[2] / 2 - 0.01])
+        return X_OP @ gm.make(p, R)
+
+    assert _e(holding, on_handle(0.0)) == 0.0
+    assert _e(holding, on_handle(10.0)) == 0.0
+    assert _e(holding, on_handle(0.0, 40.0)) == 0.0
+    rolled = on_handle(40.0)
+    got = _e(holding, rolled)
+    holding.square_cos = None
+    before = _e(holding, rolled)
+    assert before == 0.0 and got > CONSTRAINT_TOL
+    cos = np.cos(np.deg2rad(40.0))
+    assert got == pytest.approx(((GRASP_SQUARE_COS - cos) * SQUEEZE_LEVER / POS_SCALE) ** 2,
+                                rel=1e-6)
+    cube = grasp_clear("cube")
+    assert float(cube.lax.abs().sum()) == 0.0          # no long axis
+    top = KINDS["cube"].aabb_O()[1][2]
+    for R in (gm.rot_x(np.pi), gm.rot_y(np.pi / 2), gm.rot_x(np.pi / 2)):
+        X = gm.make(R @ np.array([0.0, 0.0, -(top - 0.01)]), R)
+        assert _e(cube, X) == 0.0
+
+
+def test_centring_a_grasp_moves_it_rather_than_rolling_it() -> None:
+    """A side grasp of the handle closing across its height, 2 cm above its centre line, is
+    off centre between the fingers; the term's gradient moves the grasp's position, not its
+    closing axis (rolled, the fingers met the term by pinching the handle's edges)."""
+    import torch
+
+    from gfc.sim.objects import KINDS
+    from gfc.tasks.compile import grasp_clear
+
+    k = KINDS["hammer"]
+    handle = next(p for p in k.parts if p.name == "handle")
+    X_OP = k.part_pose_O(handle)
+    # approach along -y of the handle, fingers closing along its z, E 2 cm above the centre
+    R = np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+    X = X_OP @ gm.make((0.0, 0.004, 0.02), R)
+    holding = grasp_clear("hammer")
+    x = torch.tensor(gm.pose_to_vec9(X)[None], requires_grad=True)
+    e = holding.energy(x)
+    assert float(e.detach()[0]) > 0.0
+    (g,) = torch.autograd.grad(e.sum(), x)
+    g = g[0].numpy()
+    assert abs(g[2]) > 0.0 and g[2] > 0.0               # descent lowers it toward the centre
+    assert np.abs(g[3:]).max() < 1e-9                   # and leaves the rotation as it is

@@ -485,7 +485,7 @@ class GraspClear(_PoseEnergy):
                  hold_E: tuple[Sequence[float], Sequence[float]] | None = None,
                  hold_depth: float = 0.0, centre_tol: float | None = None,
                  rings_O: Sequence[Sequence[float] | None] | None = None,
-                 squeeze_cos: float = 0.85) -> None:
+                 squeeze_cos: float = 0.85, square_cos: float | None = None) -> None:
         """``boxes_E``: (centre, half extents) axis-aligned in E; ``boxes_O``: (pose 4x4 in
         O, half extents). ``hold_E``: a box in E (the space between the fingers) that some
         part must reach into by at least ``hold_depth`` — the squared shortfall is added — so
@@ -497,7 +497,15 @@ class GraspClear(_PoseEnergy):
         segment of (the ring's axis along O's z), or None: a grasp on such a part closes along
         the ring's radius through E's origin, to ``squeeze_cos`` (|cos|) — the shortfall over
         a finger's length (SQUEEZE_LEVER), squared, is added. The radius through the grasp,
-        not the segment's own axis, so the term does not jump between segments."""
+        not the segment's own axis, so the term does not jump between segments.
+        ``square_cos`` (with ``hold_E``): a grasp on a part that is no ring segment closes
+        square across it: the closing axis, seen along the part's long axis (a part at least
+        LONG_AXIS_RATIO times longer than its next side; the plain closing axis for a part
+        without one), lies along one of the part's other axes to ``square_cos`` (|cos|) — the
+        shortfall over SQUEEZE_LEVER, squared, is added. Fingers rolled about a bar's long
+        axis pinch two of its edges, and the bar turns out of them once nothing else holds it
+        (in 6 Hammer Place scenes, 9 of the 12 receiving grasps rolled 34-39 degrees let the
+        hammer fall once the giver opened; none of the 8 within 8 degrees of square did)."""
         super().__init__()
         self.centre_tol = None if centre_tol is None else float(centre_tol)
         f64 = torch.float64
@@ -518,9 +526,15 @@ class GraspClear(_PoseEnergy):
         self.sq = torch.tensor([[*map(float, c), 1.0] if c is not None else [0.0] * 4
                                 for c in rings], dtype=f64)
         self.squeeze_cos = float(squeeze_cos)
+        self.square_cos = None if square_cos is None else float(square_cos)
+        # (B, 3): each part's long axis, one-hot in the part's frame (zeros where none)
+        srt = self.hb.sort(dim=-1).values
+        has_long = srt[:, 2] >= LONG_AXIS_RATIO * srt[:, 1]
+        self.lax = torch.nn.functional.one_hot(self.hb.argmax(dim=-1), 3).to(f64) \
+            * has_long.to(f64)[:, None]
 
     #: the object's parts may differ between terms of one batch (see :meth:`stacked`)
-    row_params = ("cb", "Rb", "hb", "sq")
+    row_params = ("cb", "Rb", "hb", "sq", "lax")
 
     def stacked(self, members: Sequence[_PoseEnergy], rows: int) -> _PoseEnergy:
         """Every member's part boxes, one set per row, padded to the largest set with empty
@@ -532,6 +546,7 @@ class GraspClear(_PoseEnergy):
         out.Rb = _stack_padded([m.Rb for m in ms], torch.eye(3), rows)
         out.hb = _stack_padded([m.hb for m in ms], torch.zeros(3), rows)
         out.sq = _stack_padded([m.sq for m in ms], torch.zeros(4), rows)
+        out.lax = _stack_padded([m.lax for m in ms], torch.zeros(3), rows)
         return out
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:
@@ -573,7 +588,28 @@ class GraspClear(_PoseEnergy):
             if self.centre_tol is not None:
                 e = e + self._off_centre(p, R, cb, Rb, hb, which)
             e = e + self._off_radius(p, R, which)
+            if self.square_cos is not None:
+                e = e + self._off_square(R, Rb, which)
         return e
+
+    def _off_square(self, R: torch.Tensor, Rb: torch.Tensor, which: torch.Tensor
+                    ) -> torch.Tensor:
+        """The squared shortfall, over SQUEEZE_LEVER, of the closing axis's |cos| to the
+        nearest axis of the held part ``which`` across its long axis (see ``square_cos``),
+        for parts that are no ring segments."""
+        N, dt = R.shape[0], R.dtype
+        rows = torch.arange(N)
+        sq, lax = self.sq.to(dt), self.lax.to(dt)
+        ring = sq[rows, which, 3] if sq.ndim == 3 else sq[which, 3]           # (N,)
+        onehot = lax[rows, which] if lax.ndim == 3 else lax[which]            # (N, 3)
+        Rp = Rb[rows, which] if Rb.shape[0] == N else Rb[0, which]           # (N, 3, 3)
+        y = R[:, :, 1]
+        a = (Rp * onehot[:, None, :]).sum(-1)               # the long axis in O, or 0
+        perp = y - a * (y * a).sum(-1, keepdim=True)
+        cos = (perp[:, :, None] * Rp).sum(1).abs() * (1.0 - onehot)        # (N, 3)
+        cos = cos.max(dim=-1).values / perp.norm(dim=-1).clamp_min(1e-6)
+        short = (self.square_cos - cos).clamp_min(0.0) * (1.0 - ring)
+        return (short * SQUEEZE_LEVER / POS_SCALE) ** 2
 
     def _off_radius(self, p: torch.Tensor, R: torch.Tensor, which: torch.Tensor
                     ) -> torch.Tensor:
@@ -604,13 +640,20 @@ class GraspClear(_PoseEnergy):
         hl = h[rows, k]
         t = torch.maximum(torch.minimum(((p - c) * a).sum(-1), hl), -hl)
         v = c + a * t[:, None] - p                              # E's origin to the centre line
-        off = (v * R[:, :, 1]).sum(-1).abs()                    # along E's y (closing), in O
+        # along E's y (closing), in O. The closing axis taken as it stands: what moves to
+        # centre the part is the grasp's position. Through the axis the term was met by
+        # rolling the fingers off square (Hammer Place's projection rolled side grasps of the
+        # handle, planned 2 cm off its centre line, by 40-50 degrees: they pinched its edges)
+        off = (v * R[:, :, 1].detach()).sum(-1).abs()
         return ((off - self.centre_tol).clamp_min(0.0) / POS_SCALE) ** 2
 
 
 #: m: the lever that turns a grasp's angular shortfall from a ring's radius into a distance
 #: (about a finger's length)
 SQUEEZE_LEVER = 0.05
+#: a part's longest side at least this many times its next is its long axis (GraspClear's
+#: square_cos: a hammer's handle, a nail's shaft, a lid's knob; a cube has none)
+LONG_AXIS_RATIO = 1.5
 
 
 def part_rings_O(kind: object) -> list[tuple[float, float, float] | None]:

@@ -904,6 +904,9 @@ GRASP_HOLD_DEPTH_KIND = {"mug_pink": 0.010, "mug_green": 0.010}
 #: 2.8 cm across the handle: one finger touched first and the hand closed to 0-1.8 cm on an
 #: edge, and the hammer slipped when the giver let go
 GRASP_CENTRE_TOL = 0.01
+#: |cos| to which a grasp's closing axis lies square across the part it closes on (within
+#: 15 degrees; the collected grasps' roll noise is 0.1 rad): GraspClear's square_cos
+GRASP_SQUARE_COS = float(np.cos(np.radians(15.0)))
 
 
 #: the height (m) of the column above a mug's opening that a pour into it needs free
@@ -927,7 +930,8 @@ def grasp_clear(kind: str) -> GraspClear:
 
     return GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS[kind]), 0.0, hold_E=FINGER_GAP_E,
                       hold_depth=GRASP_HOLD_DEPTH_KIND.get(kind, GRASP_HOLD_DEPTH),
-                      centre_tol=GRASP_CENTRE_TOL, rings_O=part_rings_O(KINDS[kind]))
+                      centre_tol=GRASP_CENTRE_TOL, rings_O=part_rings_O(KINDS[kind]),
+                      square_cos=GRASP_SQUARE_COS)
 
 
 def grasp_clear_of_walls(X_WO: np.ndarray, box: ObjectSpec) -> GraspClear:
