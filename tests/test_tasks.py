@@ -824,3 +824,67 @@ def test_a_pick_keeps_the_wrist_clear_of_nearby_boxes() -> None:
     e = term.energy.energy(torch.tensor(gm.pose_to_vec9(np.stack(
         [side_grasp(to_nail), side_grasp(-to_nail)]))))
     assert float(e[0]) > 0.0 and float(e[1]) == 0.0
+
+
+def test_a_grasp_rolls_about_the_part_it_closes_on() -> None:
+    """rolled_about_part turns a grasp about the long axis of the part it closes on, through
+    that part's centre line: a quarter turn of a grasp across the hammer's handle keeps its
+    distance from the centre line and its place along the handle, and the closing axis turns
+    onto the handle's other side. A cube has no long axis."""
+    from gfc.eval.planner import rolled_about_part
+    from gfc.sim.objects import KINDS
+
+    k = KINDS["hammer"]
+    handle = next(p for p in k.parts if p.name == "handle")
+    X_OP = k.part_pose_O(handle)
+    X_OG = X_OP @ gm.make((-0.05, 0.0, 0.005), gm.rot_x(np.pi))   # from above, across y
+    X = rolled_about_part("hammer", X_OG, np.pi / 2)
+    assert X is not None
+    X_PG, X_PG2 = gm.inverse(X_OP) @ X_OG, gm.inverse(X_OP) @ X
+    assert X_PG2[0, 3] == pytest.approx(X_PG[0, 3])
+    assert np.linalg.norm(X_PG2[1:3, 3]) == pytest.approx(np.linalg.norm(X_PG[1:3, 3]))
+    assert abs(X_PG[:3, 1] @ [0, 1, 0]) == pytest.approx(1.0)
+    assert abs(X_PG2[:3, 1] @ [0, 0, 1]) == pytest.approx(1.0)          # now across z
+    assert rolled_about_part("cube", np.eye(4), np.pi / 2) is None
+
+
+def test_grasps_left_off_square_are_tried_at_other_sides() -> None:
+    """Hammer Place with the hand-over grasp sampled from the side, its fingers closing across
+    the handle's height: placed flat in the box the lower finger would go through the floor,
+    and the projection rolls the grasp onto the handle's edges (off square). resquare_grasps
+    projects the grasp turned to the handle's other sides instead and keeps what leaves fewer
+    constraints unmet: every candidate changed leaves fewer, its hand-over grasp square;
+    those not changed are as projected."""
+    from gfc.compose.sampling import polish
+    from gfc.data.library import load_library
+    from gfc.eval.planner import POLISH_READS, _terms_unmet, constraints_unmet, resquare_grasps
+    from gfc.sim.objects import KINDS
+    from gfc.tasks.compile import CONSTRAINT_WEIGHT
+
+    task = load_task(task_path("hammer_place"))
+    ct = compile_task(task, make_task_scene(task.scene, 3), load_library())
+    layout = ct.graph.compile()
+    sampled = sample_plan(layout, 4, steps=50, sampler="sde", seed=3, denoise=True).samples
+    (b,) = [b for bs in ct.bindings for b in bs if b.call.skill == "regrasp"]
+    k = KINDS["hammer"]
+    handle = next(p for p in k.parts if p.name == "handle")
+    # approach along the handle's -y, fingers closing along its z (across its height)
+    R = np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+    side = k.part_pose_O(handle) @ gm.make((-0.06, 0.005, 0.0), R)
+    sampled[b.action] = np.tile(gm.pose_to_vec9(side), (4, 1))
+    projected = polish(layout, sampled, steps=400, min_weight=CONSTRAINT_WEIGHT, equal=True,
+                       goals=True, reads=POLISH_READS)
+    term = next(t for t in layout.spatial if t.name.startswith("grasp clear of hammer (right)"))
+
+    def off_square(samples: dict[str, np.ndarray]) -> np.ndarray:
+        return _terms_unmet(layout, samples, lambda t: t is term, 1e-4)
+
+    assert off_square(projected).sum() > 0, "the projection leaves such a grasp off square"
+    out, changed = resquare_grasps(ct, layout, sampled, projected, steps=400)
+    assert len(changed) > 0
+    before, after = constraints_unmet(layout, projected), constraints_unmet(layout, out)
+    assert (after[changed] < before[changed]).all()
+    assert (off_square(out)[changed] == 0).all()
+    same = np.setdiff1d(np.arange(4), changed)
+    for n in out:
+        assert np.array_equal(out[n][same], projected[n][same])

@@ -13,6 +13,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from gfc import geometry as gm
 from gfc.compose.field import ComposedField
@@ -345,6 +346,99 @@ def reseat_table_places(compiled: CompiledTask, layout: Layout, samples: dict[st
     return out, np.array(sorted(moved), dtype=int)
 
 
+#: turns about the long axis of the part a grasp closes on at which a grasp the projection
+#: left unsquare is tried again, from where the sampler had it
+SQUARE_ROLLS = (np.pi / 2, -np.pi / 2, np.pi)
+
+
+def rolled_about_part(kind: str, X_OG: np.ndarray, angle: float) -> np.ndarray | None:
+    """X_OG turned by ``angle`` about the long axis of the part of ``kind`` nearest the grasp
+    frame's origin, through that part's centre line (the fingers then close across another
+    pair of its sides); None where that part has no long axis (GraspClear's LONG_AXIS_RATIO)."""
+    from gfc.compose.spatial import LONG_AXIS_RATIO
+    from gfc.sim.objects import KINDS
+
+    k = KINDS[kind]
+    p = np.asarray(X_OG, dtype=float)[:3, 3]
+    best: tuple[float, Any, np.ndarray] | None = None
+    for part in k.parts:
+        if part.shape != "box":
+            continue
+        X_OP = k.part_pose_O(part)
+        q = gm.inverse(X_OP)[:3, :3] @ p + gm.inverse(X_OP)[:3, 3]
+        d = float(np.linalg.norm(np.maximum(np.abs(q) - np.asarray(part.size) / 2, 0.0)))
+        if best is None or d < best[0]:
+            best = (d, part, X_OP)
+    if best is None:
+        return None
+    _, part, X_OP = best
+    size = np.sort(np.asarray(part.size, dtype=float))
+    if size[2] < LONG_AXIS_RATIO * size[1]:
+        return None
+    a = X_OP[:3, :3][:, int(np.argmax(part.size))]
+    c = X_OP[:3, 3]
+    on_line = c + a * float((p - c) @ a)
+    R = Rotation.from_rotvec(a * angle).as_matrix()
+    turn = gm.make(on_line - R @ on_line, R)
+    return turn @ np.asarray(X_OG, dtype=float)
+
+
+def resquare_grasps(compiled: CompiledTask, layout: Layout, sampled: dict[str, np.ndarray],
+                    projected: dict[str, np.ndarray], *, steps: int
+                    ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Candidates whose projection left a grasp off square (its ``grasp clear of`` term
+    violated): the projection slides between two modes of a grasp where the constraints of a
+    later skill oppose the one the sampler chose (a hand-over grasp from the side, fingers
+    closing across the handle's height, then placed flat in a box: projected, it rolled 40
+    degrees onto the handle's edges). For each, the sampled grasp turned by each of
+    SQUARE_ROLLS about the part's long axis is projected again from the sampled plan, and the
+    one that leaves the fewest constraints unmet (then the least constraint energy) replaces
+    the candidate if it leaves fewer than the candidate does. Returns the samples and the rows
+    that changed. No simulator."""
+    out = {n: a.copy() for n, a in projected.items()}
+    keep = [t for t in layout.spatial if not t.goal and t.weight >= CONSTRAINT_WEIGHT]
+    xf = _full(layout, out)
+    base_e, _ = _terms_energy(keep, xf)
+    base_n = _terms_unmet(layout, out, lambda t: t in keep, CONSTRAINT_TOL)
+    tries: list[tuple[int, dict[str, np.ndarray]]] = []
+    by_name = {t.name: t for t in layout.spatial}
+    for bs in compiled.bindings:
+        for b in bs:
+            c = b.call
+            if c.skill not in ("pick", "regrasp") or not b.action or b.action not in out:
+                continue
+            term = by_name.get(f"grasp clear of {c.args['obj']} ({c.arm}) @{c.step}")
+            if term is None:
+                continue
+            kind = compiled.scene.object(c.args["obj"]).kind
+            bad = (term.energy.energy(xf[:, term.idx]).detach() > CONSTRAINT_TOL).numpy()
+            for i in np.flatnonzero(bad):
+                X_OG = gm.vec9_to_pose(np.asarray(sampled[b.action][i], dtype=float))
+                for angle in SQUARE_ROLLS:
+                    X = rolled_about_part(kind, X_OG, angle)
+                    if X is None:
+                        break
+                    row = {n: a[i].copy() for n, a in sampled.items()}
+                    row[b.action] = gm.pose_to_vec9(X).astype(row[b.action].dtype)
+                    tries.append((int(i), row))
+    if not tries:
+        return out, np.zeros(0, dtype=int)
+    batch = {n: np.stack([r[n] for _, r in tries]) for n in out}
+    batch = polish(layout, batch, steps=steps, min_weight=CONSTRAINT_WEIGHT, equal=True,
+                   goals=True, reads=POLISH_READS)
+    e, _ = _terms_energy(keep, _full(layout, batch))
+    n_unmet = _terms_unmet(layout, batch, lambda t: t in keep, CONSTRAINT_TOL)
+    changed: list[int] = []
+    for i in sorted({i for i, _ in tries}):
+        js = [j for j, (r, _) in enumerate(tries) if r == i]
+        j = min(js, key=lambda j: (int(n_unmet[j]), float(e[j])))
+        if n_unmet[j] < base_n[i]:
+            for n in out:
+                out[n][i] = batch[n][j]
+            changed.append(i)
+    return out, np.array(changed, dtype=int)
+
+
 #: most projection steps per plan (it stops early once every candidate has settled). At 120
 #: the Pot carry's rigid ties were still unmet in most candidates: Pot Reorientation, 20
 #: trials, 45% / 75% (top-1 / top-5) at 120 steps against 60% / 95% at 400
@@ -376,9 +470,12 @@ class GFCPlanner:
         res = sample_plan(layout, self.candidates, steps=self.steps, sampler=self.sampler,
                           seed=seed, denoise=True, **self.options)
         # every candidate projected onto its constraints (no simulator), then ranked
+        sampled = res.samples
         res.samples = polish(layout, res.samples, steps=self.polish_steps,
                              min_weight=CONSTRAINT_WEIGHT, equal=True, goals=True,
                              reads=POLISH_READS)
+        res.samples, squared = resquare_grasps(compiled, layout, sampled, res.samples,
+                                               steps=self.polish_steps)
         res.samples, rows = reseat_table_places(compiled, layout, res.samples, seed=seed)
         if len(rows):                            # the moved candidates projected again
             again = polish(layout, {n: a[rows] for n, a in res.samples.items()},
@@ -416,5 +513,5 @@ class GFCPlanner:
                      "placements_clear": int(placeable.sum()),
                      "constraints_met": int(met.sum()), "reachable": int(reach.sum()),
                      "checks_met": int(checked.sum()),
-                     "reseated": reseated,
+                     "reseated": reseated, "resquared": int(len(squared)),
                      **self.options})
