@@ -523,8 +523,8 @@ def test_grasp_on_a_bar_closes_square_across_it() -> None:
     own approach axis (the pads still flat on the handle's sides). Rolled 40 degrees about the
     handle — the fingers on two of its edges, the grasp that fell out of the receiving hand
     at Hammer Place's hand-overs — it costs the squared shortfall of |cos| to the nearest
-    side over SQUEEZE_LEVER, above the ranking's tolerance. A cube (no long axis) is held
-    square across any pair of faces."""
+    side over SQUEEZE_LEVER, above the ranking's tolerance. A cube (no long axis) is free
+    of the term: along its diagonal too, which a cube in a box is grasped by."""
     from gfc.compose.spatial import SQUEEZE_LEVER
     from gfc.eval.planner import CONSTRAINT_TOL
     from gfc.geometry import POS_SCALE
@@ -557,7 +557,8 @@ def test_grasp_on_a_bar_closes_square_across_it() -> None:
     cube = grasp_clear("cube")
     assert float(cube.lax.abs().sum()) == 0.0          # no long axis
     top = KINDS["cube"].aabb_O()[1][2]
-    for R in (gm.rot_x(np.pi), gm.rot_y(np.pi / 2), gm.rot_x(np.pi / 2)):
+    for R in (gm.rot_x(np.pi), gm.rot_y(np.pi / 2), gm.rot_x(np.pi / 2),
+              gm.rot_x(np.pi) @ gm.rot_z(np.pi / 4)):
         X = gm.make(R @ np.array([0.0, 0.0, -(top - 0.01)]), R)
         assert _e(cube, X) == 0.0
 

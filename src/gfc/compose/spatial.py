@@ -498,11 +498,12 @@ class GraspClear(_PoseEnergy):
         the ring's radius through E's origin, to ``squeeze_cos`` (|cos|) — the shortfall over
         a finger's length (SQUEEZE_LEVER), squared, is added. The radius through the grasp,
         not the segment's own axis, so the term does not jump between segments.
-        ``square_cos`` (with ``hold_E``): a grasp on a part that is no ring segment closes
-        square across it: the closing axis, seen along the part's long axis (a part at least
-        LONG_AXIS_RATIO times longer than its next side; the plain closing axis for a part
-        without one), lies along one of the part's other axes to ``square_cos`` (|cos|) — the
-        shortfall over SQUEEZE_LEVER, squared, is added. Fingers rolled about a bar's long
+        ``square_cos`` (with ``hold_E``): a grasp on a bar (a part at least LONG_AXIS_RATIO
+        times longer than its next side, no ring segment) closes square across it: the
+        closing axis, seen along the bar's long axis, lies along one of its other axes to
+        ``square_cos`` (|cos|) — the shortfall over SQUEEZE_LEVER, squared, is added. A
+        part without a long axis (a cube) is free of it: a cube in a box is grasped along its
+        diagonal, where the open fingers miss the walls. Fingers rolled about a bar's long
         axis pinch two of its edges, and the bar turns out of them once nothing else holds it
         (in 6 Hammer Place scenes, 9 of the 12 receiving grasps rolled 34-39 degrees let the
         hammer fall once the giver opened; none of the 8 within 8 degrees of square did)."""
@@ -596,7 +597,7 @@ class GraspClear(_PoseEnergy):
                     ) -> torch.Tensor:
         """The squared shortfall, over SQUEEZE_LEVER, of the closing axis's |cos| to the
         nearest axis of the held part ``which`` across its long axis (see ``square_cos``),
-        for parts that are no ring segments."""
+        for bars that are no ring segments."""
         N, dt = R.shape[0], R.dtype
         rows = torch.arange(N)
         sq, lax = self.sq.to(dt), self.lax.to(dt)
@@ -604,11 +605,12 @@ class GraspClear(_PoseEnergy):
         onehot = lax[rows, which] if lax.ndim == 3 else lax[which]            # (N, 3)
         Rp = Rb[rows, which] if Rb.shape[0] == N else Rb[0, which]           # (N, 3, 3)
         y = R[:, :, 1]
-        a = (Rp * onehot[:, None, :]).sum(-1)               # the long axis in O, or 0
+        a = (Rp * onehot[:, None, :]).sum(-1)               # the long axis in O
         perp = y - a * (y * a).sum(-1, keepdim=True)
         cos = (perp[:, :, None] * Rp).sum(1).abs() * (1.0 - onehot)        # (N, 3)
         cos = cos.max(dim=-1).values / perp.norm(dim=-1).clamp_min(1e-6)
-        short = (self.square_cos - cos).clamp_min(0.0) * (1.0 - ring)
+        bar = onehot.sum(-1) * (1.0 - ring)
+        short = (self.square_cos - cos).clamp_min(0.0) * bar
         return (short * SQUEEZE_LEVER / POS_SCALE) ** 2
 
     def _off_radius(self, p: torch.Tensor, R: torch.Tensor, which: torch.Tensor
@@ -651,8 +653,9 @@ class GraspClear(_PoseEnergy):
 #: m: the lever that turns a grasp's angular shortfall from a ring's radius into a distance
 #: (about a finger's length)
 SQUEEZE_LEVER = 0.05
-#: a part's longest side at least this many times its next is its long axis (GraspClear's
-#: square_cos: a hammer's handle, a nail's shaft, a lid's knob; a cube has none)
+#: a part's longest side at least this many times its next is its long axis, and the part a
+#: bar (GraspClear's square_cos: a hammer's handle and head, a nail's shaft, a lid's knob; a
+#: cube is none)
 LONG_AXIS_RATIO = 1.5
 
 
