@@ -153,6 +153,43 @@ def test_strike_keeps_the_striking_hand_on_its_own_arms_side() -> None:
     np.testing.assert_allclose(cost(-0.15), ((0.05 + 0.15) / 0.5) ** 2, rtol=1e-6)
 
 
+def test_strike_keeps_the_striking_hand_above_the_table() -> None:
+    """Hammer Nail's strike ties the hammer as the carry leaves it and the striking (right)
+    hand's grasp: with the face down at its aligned height above the nail, a grasp from
+    above the handle is free, one from below — the wrist 26 cm under the handle, which met
+    the table on the way down — costs its boxes' shortfall under STRIKE_HAND_ABOVE."""
+    import torch
+
+    from gfc.compose.spatial import GripperAbove
+    from gfc.tasks.compile import CONSTRAINT_WEIGHT, STRIKE_HAND_ABOVE
+
+    task = load_task(task_path("hammer_nail"))
+    ct = compile_task(task, make_task_scene(task.scene, 0), StubLibrary())
+    (f,) = [f for f in ct.graph.spatial if f.name.startswith("striking hand above the table")]
+    assert f.name == "striking hand above the table (right) @10"
+    assert isinstance(f.energy, GripperAbove) and f.weight == CONSTRAINT_WEIGHT
+    carry = {b.call.arm: b for b in ct.bindings[8]}
+    regrasp = next(b for bs in ct.bindings for b in bs if b.call.skill == "regrasp")
+    assert f.nodes == (carry["right"].nodes["effect_obj"], regrasp.action)
+    # the hammer with its face down (its -y along world -z), the face 28 cm above the table
+    from gfc.sim.objects import KINDS
+
+    R_WO = np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+    face_O = np.asarray(KINDS["hammer"].point_O("face"))
+    X_WO = gm.make(np.array([0.5, 0.0, 0.28]) - R_WO @ face_O, R_WO)
+    handle = -0.06                                          # x along the handle, in O
+    above = gm.make((handle, 0.0, 0.0), R_WO.T @ gm.rot_x(np.pi))      # E's z down in W
+    below = gm.make((handle, 0.0, 0.0), R_WO.T)                         # E's z up in W
+
+    def cost(X_OG: np.ndarray) -> float:
+        x = np.concatenate([gm.pose_to_vec9(X) for X in (X_WO, X_OG)])
+        return float(f.energy.energy(torch.tensor(x[None]))[0])
+
+    assert cost(above) == 0.0
+    assert cost(below) > 0.0
+    assert STRIKE_HAND_ABOVE == pytest.approx(0.12)
+
+
 def test_hammer_nail_graph_matches_the_design_example() -> None:
     task = load_task(task_path("hammer_nail"))
     g = compile_task(task, make_task_scene("hammer_nail", 0), StubLibrary()).graph

@@ -117,6 +117,12 @@ STRUCK_BELOW_MARGIN = 0.0
 #: m the hand holding a struck object keeps further towards its own arm than the striking
 #: hand (gfc.compose.spatial.AheadAlong)
 STRIKE_SIDE_MARGIN = 0.05
+#: m the striking hand's lowest point (hand, fingers and wrist boxes) keeps above the table
+#: top at the aligned pose: the strike's descent at most (the face 3-9 cm above the nail's
+#: top, strike_aligned, plus the Strike's 1 cm overshoot) and 2 cm to spare at its end. In
+#: Hammer Nail v1 (4 trials at 8eb1a50), 3 of 4 misses had the striking arm meet the table:
+#: a hammer taken from below at the hand-over, the wrist 26 cm under the handle
+STRIKE_HAND_ABOVE = 0.09 + 0.01 + 0.02
 #: the shoulder (joint 2's axis) in the arm's base; the wrist, 0.21 m behind the grasp frame
 #: along its approach axis; and the farthest the wrist gets from the shoulder. In the collected
 #: data (3955 successful gripper poses of every Pick, Place and Move model) the grasp frame
@@ -757,6 +763,14 @@ class _Builder:
                         f"strike from its own side ({c.arm}) @{c.step}",
                         (self.cur[f"ee({arm})"], self.cur[f"ee({c.arm})"]),
                         AheadAlong(away, STRIKE_SIDE_MARGIN), CW))
+            striking = self.grasp.get(c.arm)
+            if striking is not None:
+                from gfc.skills.regrasp import GRIPPER_BOXES_E
+
+                self.graph.spatial.append(SpatialFactor(
+                    f"striking hand above the table ({c.arm}) @{c.step}",
+                    (self.cur[c.args["tool"]], str(striking)),
+                    GripperAbove(GRIPPER_BOXES_E, 0.0, STRIKE_HAND_ABOVE), CW))
             self.add_energy(f"strike aligned @{c.step}", strike_aligned(),
                             (self.cur[c.args["obj"]], self.cur[c.args["tool"]]), CW)
             self.add_energy(f"nail over brick @{c.step}", nail_over_brick(),
