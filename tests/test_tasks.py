@@ -71,7 +71,8 @@ def test_placing_the_hammer_keeps_its_footprint_inside_the_box() -> None:
 
 def test_a_lid_put_back_on_its_box_is_placed_centred_on_it() -> None:
     """Hammer Nail v1's last place, the lid onto box1, constrains its placement (the action,
-    in the box's support frame) to the cover pose: met there, violated 7 cm off centre."""
+    in the box's support frame) to the cover pose: met there, violated 7 cm off centre or
+    turned 0.167 rad."""
     import torch
 
     from gfc.sim.predicates import cover_pose_T
@@ -85,8 +86,16 @@ def test_a_lid_put_back_on_its_box_is_placed_centred_on_it() -> None:
     off = gm.make((0.07, 0.0, 0.0)) @ X
     e = f.energy.energy(torch.as_tensor(np.stack([gm.pose_to_vec9(X), gm.pose_to_vec9(off)])))
     assert float(e[0]) == 0.0 and float(e[1]) > 1e-3
+    # and turned with the box, modulo half a turn: 0.167 rad off (a v1 plan whose lid came
+    # to rest beside the cover pose) is violated, 0.04 rad or half a turn is not
+    (t,) = [f for f in ct.graph.spatial if f.name == "lid turned with box1 @15"]
+    assert t.nodes == (b.action,)
+    turned = [X @ gm.make(np.zeros(3), gm.rot_z(a)) for a in (0.0, 0.04, np.pi, 0.167, -0.167)]
+    e = t.energy.energy(torch.as_tensor(np.stack([gm.pose_to_vec9(T) for T in turned])))
+    assert e[:3].tolist() == [0.0, 0.0, 0.0] and (e[3:] > 1e-4).all()
     # the lid taken off and set on the table is not constrained so
     assert not [f for f in ct.graph.spatial if f.name.startswith("lid covers") and "@2" in f.name]
+    assert not [f for f in ct.graph.spatial if f.name.startswith("lid turned") and "@2" in f.name]
 
 
 def test_hand_over_grasps_keep_each_hand_on_its_own_arms_side() -> None:

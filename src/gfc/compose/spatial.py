@@ -209,6 +209,22 @@ class InRegion(_PoseEnergy):
         return _unit_sq(out)
 
 
+class YawWithin(_PoseEnergy):
+    """The object's yaw (the heading of its x axis about world z) within ``tol`` radians of a
+    multiple of ``period``: the squared excess, as an arc of ``lever`` m. A lid covers its box
+    at yaw 0 modulo half a turn (gfc.sim.predicates.covers allows 0.15 rad)."""
+
+    def __init__(self, period: float, tol: float, lever: float) -> None:
+        super().__init__()
+        self.period, self.tol, self.lever = float(period), float(tol), float(lever)
+
+    def energy_poses(self, poses: Poses) -> torch.Tensor:
+        ((_, R),) = poses
+        yaw = torch.atan2(R[:, 1, 0], R[:, 0, 0])
+        d = yaw - self.period * torch.round(yaw / self.period)
+        return (((d.abs() - self.tol).clamp_min(0.0) * self.lever) / POS_SCALE) ** 2
+
+
 class MinDistance(_PoseEnergy):
     """Two positions at least ``distance`` apart in the xy-plane (or in 3-D): grippers apart on
     a handle at a hand-over, a placement clear of another object."""

@@ -42,6 +42,7 @@ from gfc.compose.spatial import (
     Uncrossed,
     WithinReach,
     YawUpright,
+    YawWithin,
     part_boxes_O,
     part_rings_O,
 )
@@ -100,6 +101,10 @@ BASE_FOOTPRINT = ((-0.041, 0.0), (0.117, 0.099))
 PLACE_Z = (0.005, 0.01)
 #: m a lid covering a box may lie off the box's centre (the covers predicate allows 1.5 cm)
 COVER_TOL = 0.005
+#: rad a covering lid may be turned off its box (the covers predicate allows 0.15), and the
+#: arm (m) that turns that angle into a distance in its energy (about the lid's half width)
+COVER_YAW_TOL = 0.05
+COVER_YAW_LEVER = 0.15
 GRIPPER_MARGIN = 0.01     # m between a gripper and an object the other arm holds
 #: m (in the plane) from an object to be picked within which a box's walls are kept clear of
 #: the grasping hand and wrist (the wrist box reaches 26.5 cm behind the grasp frame)
@@ -738,6 +743,12 @@ class _Builder:
                 f"{c.args['obj']} covers {c.args['target']} @{c.step}", (b.action,),
                 InRegion((-COVER_TOL, -COVER_TOL, z - PLACE_Z[0]),
                          (COVER_TOL, COVER_TOL, z + PLACE_Z[1])), CONSTRAINT_WEIGHT))
+            # and turned with it (modulo half a turn): in v1 at 8eb1a50 the lid's return was
+            # planned 0.167 rad off the box's yaw and came to rest so, off the 0.15 the
+            # covers predicate allows
+            self.graph.spatial.append(SpatialFactor(
+                f"{c.args['obj']} turned with {c.args['target']} @{c.step}", (b.action,),
+                YawWithin(np.pi, COVER_YAW_TOL, COVER_YAW_LEVER), CONSTRAINT_WEIGHT))
         elif c.skill == "strike":
             # the hand that holds the struck object keeps below its top, where the face comes
             # down: of 20 Hammer Nail candidates (2 scenes), 14 held the nail from above at
