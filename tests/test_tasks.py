@@ -892,6 +892,10 @@ def test_a_grasp_rolls_about_the_part_it_closes_on() -> None:
     assert abs(X_PG[:3, 1] @ [0, 1, 0]) == pytest.approx(1.0)
     assert abs(X_PG2[:3, 1] @ [0, 0, 1]) == pytest.approx(1.0)          # now across z
     assert rolled_about_part("cube", np.eye(4), np.pi / 2) is None
+    mug = KINDS["mug_pink"]
+    wall = next(p for p in mug.parts if p.name.startswith("wall"))
+    at_wall = mug.part_pose_O(wall) @ gm.make((0.0, 0.0, 0.01))
+    assert rolled_about_part("mug_pink", at_wall, np.pi / 2) is None   # a ring segment
 
 
 def test_grasps_left_off_square_are_tried_at_other_sides() -> None:

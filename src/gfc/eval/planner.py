@@ -354,7 +354,8 @@ SQUARE_ROLLS = (np.pi / 2, -np.pi / 2, np.pi)
 def rolled_about_part(kind: str, X_OG: np.ndarray, angle: float) -> np.ndarray | None:
     """X_OG turned by ``angle`` about the long axis of the part of ``kind`` nearest the grasp
     frame's origin, through that part's centre line (the fingers then close across another
-    pair of its sides); None where that part has no long axis (GraspClear's LONG_AXIS_RATIO)."""
+    pair of its sides); None where that part is no bar (no long axis, GraspClear's
+    LONG_AXIS_RATIO, or a segment of a ring wall, which a grasp closes across radially)."""
     from gfc.compose.spatial import LONG_AXIS_RATIO
     from gfc.sim.objects import KINDS
 
@@ -373,7 +374,7 @@ def rolled_about_part(kind: str, X_OG: np.ndarray, angle: float) -> np.ndarray |
         return None
     _, part, X_OP = best
     size = np.sort(np.asarray(part.size, dtype=float))
-    if size[2] < LONG_AXIS_RATIO * size[1]:
+    if size[2] < LONG_AXIS_RATIO * size[1] or part.ring_centre is not None:
         return None
     a = X_OP[:3, :3][:, int(np.argmax(part.size))]
     c = X_OP[:3, 3]
