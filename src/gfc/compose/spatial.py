@@ -658,11 +658,17 @@ class GraspClear(_PoseEnergy):
         hl = h[rows, k]
         t = torch.maximum(torch.minimum(((p - c) * a).sum(-1), hl), -hl)
         v = c + a * t[:, None] - p                              # E's origin to the centre line
-        # along E's y (closing), in O. The closing axis taken as it stands: what moves to
-        # centre the part is the grasp's position. Through the axis the term was met by
-        # rolling the fingers off square (Hammer Place's projection rolled side grasps of the
-        # handle, planned 2 cm off its centre line, by 40-50 degrees: they pinched its edges)
-        off = (v * R[:, :, 1].detach()).sum(-1).abs()
+        # along E's y (closing), in O. On a bar the closing axis is taken as it stands: what
+        # moves to centre the part is the grasp's position. Through the axis the term was met
+        # by rolling the fingers off square (Hammer Place's projection rolled side grasps of
+        # the handle, planned 2 cm off its centre line, by 40-50 degrees: they pinched its
+        # edges). On a ring wall the axis turns too, towards the radius the squeeze term
+        # wants: held fixed there, Pour Cup's first candidate failed in 8 of 9 trials against
+        # 2 of 9 (dbb27e3 against 07577db)
+        sq = self.sq.to(p.dtype)
+        ring = (sq[rows, which, 3] if sq.ndim == 3 else sq[which, 3])[:, None]
+        y = R[:, :, 1]
+        off = (v * (ring * y + (1.0 - ring) * y.detach())).sum(-1).abs()
         return ((off - self.centre_tol).clamp_min(0.0) / POS_SCALE) ** 2
 
 
