@@ -399,7 +399,6 @@ def resquare_grasps(compiled: CompiledTask, layout: Layout, sampled: dict[str, n
     out = {n: a.copy() for n, a in projected.items()}
     keep = [t for t in layout.spatial if not t.goal and t.weight >= CONSTRAINT_WEIGHT]
     xf = _full(layout, out)
-    base_e, _ = _terms_energy(keep, xf)
     base_n = _terms_unmet(layout, out, lambda t: t in keep, CONSTRAINT_TOL)
     tries: list[tuple[int, dict[str, np.ndarray]]] = []
     by_name = {t.name: t for t in layout.spatial}
