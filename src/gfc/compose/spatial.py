@@ -664,7 +664,7 @@ class GraspClear(_PoseEnergy):
         # the handle, planned 2 cm off its centre line, by 40-50 degrees: they pinched its
         # edges). On a ring wall the axis turns too, towards the radius the squeeze term
         # wants: held fixed there, Pour Cup's first candidate failed in 8 of 9 trials against
-        # 2 of 9 (dbb27e3 against 07577db)
+        # 2 of 9 (fcb694a against 07577db)
         sq = self.sq.to(p.dtype)
         ring = (sq[rows, which, 3] if sq.ndim == 3 else sq[which, 3])[:, None]
         y = R[:, :, 1]
