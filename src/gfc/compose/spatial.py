@@ -545,10 +545,11 @@ class GraspClear(_PoseEnergy):
         self.squeeze_cos = float(squeeze_cos)
         self.square_cos = None if square_cos is None else float(square_cos)
         # (B, 3): each part's long axis, one-hot in the part's frame (zeros where none)
-        srt = self.hb.sort(dim=-1).values
-        has_long = srt[:, 2] >= LONG_AXIS_RATIO * srt[:, 1]
-        self.lax = torch.nn.functional.one_hot(self.hb.argmax(dim=-1), 3).to(f64) \
-            * has_long.to(f64)[:, None]
+        self.lax = torch.zeros(len(self.hb), 3, dtype=f64)
+        for i, h in enumerate(self.hb.tolist()):
+            k = long_axis(h)
+            if k is not None:
+                self.lax[i, k] = 1.0
 
     #: the object's parts may differ between terms of one batch (see :meth:`stacked`)
     row_params = ("cb", "Rb", "hb", "sq", "lax")
@@ -679,6 +680,14 @@ SQUEEZE_LEVER = 0.05
 #: bar (GraspClear's square_cos: a hammer's handle and head, a nail's shaft, a lid's knob; a
 #: cube is none)
 LONG_AXIS_RATIO = 1.5
+
+
+def long_axis(size: Sequence[float]) -> int | None:
+    """The index of a box's long axis (its sides or half sides ``size``), or None where its
+    longest side is under LONG_AXIS_RATIO times its next (no bar)."""
+    srt = sorted(float(x) for x in size)
+    longest = max(range(len(size)), key=lambda i: float(size[i]))
+    return longest if srt[2] >= LONG_AXIS_RATIO * srt[1] else None
 
 
 def part_rings_O(kind: object) -> list[tuple[float, float, float] | None]:

@@ -356,7 +356,7 @@ def rolled_about_part(kind: str, X_OG: np.ndarray, angle: float) -> np.ndarray |
     frame's origin, through that part's centre line (the fingers then close across another
     pair of its sides); None where that part is no bar (no long axis, GraspClear's
     LONG_AXIS_RATIO, or a segment of a ring wall, which a grasp closes across radially)."""
-    from gfc.compose.spatial import LONG_AXIS_RATIO
+    from gfc.compose.spatial import long_axis
     from gfc.sim.objects import KINDS
 
     k = KINDS[kind]
@@ -373,10 +373,10 @@ def rolled_about_part(kind: str, X_OG: np.ndarray, angle: float) -> np.ndarray |
     if best is None:
         return None
     _, part, X_OP = best
-    size = np.sort(np.asarray(part.size, dtype=float))
-    if size[2] < LONG_AXIS_RATIO * size[1] or part.ring_centre is not None:
+    k_long = long_axis(part.size)
+    if k_long is None or part.ring_centre is not None:
         return None
-    a = X_OP[:3, :3][:, int(np.argmax(part.size))]
+    a = X_OP[:3, :3][:, k_long]
     c = X_OP[:3, 3]
     on_line = c + a * float((p - c) @ a)
     R = Rotation.from_rotvec(a * angle).as_matrix()
@@ -398,8 +398,14 @@ def resquare_grasps(compiled: CompiledTask, layout: Layout, sampled: dict[str, n
     that changed. No simulator."""
     out = {n: a.copy() for n, a in projected.items()}
     keep = [t for t in layout.spatial if not t.goal and t.weight >= CONSTRAINT_WEIGHT]
+
+    def judged(xf: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per row: how many constraints are unmet, and their summed energy."""
+        es = torch.stack([t.energy.energy(xf[:, t.idx]).detach() for t in keep])
+        return (es > CONSTRAINT_TOL).sum(0), es.sum(0)
+
     xf = _full(layout, out)
-    base_n = _terms_unmet(layout, out, lambda t: t in keep, CONSTRAINT_TOL)
+    base_n, _ = judged(xf)
     tries: list[tuple[int, dict[str, np.ndarray]]] = []
     by_name = {t.name: t for t in layout.spatial}
     for bs in compiled.bindings:
@@ -426,8 +432,7 @@ def resquare_grasps(compiled: CompiledTask, layout: Layout, sampled: dict[str, n
     batch = {n: np.stack([r[n] for _, r in tries]) for n in out}
     batch = polish(layout, batch, steps=steps, min_weight=CONSTRAINT_WEIGHT, equal=True,
                    goals=True, reads=POLISH_READS)
-    e, _ = _terms_energy(keep, _full(layout, batch))
-    n_unmet = _terms_unmet(layout, batch, lambda t: t in keep, CONSTRAINT_TOL)
+    n_unmet, e = judged(_full(layout, batch))
     changed: list[int] = []
     for i in sorted({i for i, _ in tries}):
         js = [j for j, (r, _) in enumerate(tries) if r == i]
