@@ -216,6 +216,32 @@ def test_grasp_clear_is_the_boxes_penetration_depth() -> None:
     assert _e(energy, gm.make(top - np.array([0.015 + 0.02, 0.0, 0.02]), down)) > 0.0
 
 
+def test_grasp_clear_terms_with_and_without_hold_stack_into_one_batch() -> None:
+    """Grasps that must close on a part (on the hammer, with the centring and square terms)
+    and grasps only kept clear (of the pot's walls, no closing) evaluate as one stacked batch,
+    row by row equal to each energy alone."""
+    import torch
+
+    from gfc.compose.spatial import GraspClear, part_boxes_O
+    from gfc.sim.objects import KINDS
+    from gfc.skills.regrasp import GRIPPER_BOXES_E
+    from gfc.tasks.compile import grasp_clear
+
+    members = [grasp_clear("hammer"), GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS["pot"]),
+                                                 0.0), grasp_clear("cube")]
+    rows = 12
+    stacked = members[0].stacked(members, rows)
+    assert stacked.hold and stacked.hold_mask is not None
+    rng = np.random.default_rng(3)
+    x = torch.tensor(np.stack([gm.pose_to_vec9(gm.make(rng.normal(0.0, 0.04, 3),
+                                                       gm.rpy_to_matrix(rng.uniform(-3, 3, 3))))
+                               for _ in range(rows * len(members))]))
+    got = stacked.energy(x)
+    want = torch.cat([m.energy(x[i * rows:(i + 1) * rows]) for i, m in enumerate(members)])
+    assert (want > 0).any() and (want == 0).any()
+    assert torch.allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
 def test_grasp_clear_with_hold_needs_the_object_between_the_fingers() -> None:
     """Kept clear alone, a grasp lifted off the wall costs nothing; with the finger gap's hold
     it costs the shortfall of the wall's reach into the gap, and nothing on the wall."""

@@ -551,63 +551,102 @@ class GraspClear(_PoseEnergy):
             if k is not None:
                 self.lax[i, k] = 1.0
 
-    #: the object's parts may differ between terms of one batch (see :meth:`stacked`)
-    row_params = ("cb", "Rb", "hb", "sq", "lax")
+    #: the object's parts, the gripper's boxes and whether (and how) the grasp must close on
+    #: a part may differ between terms of one batch (see :meth:`stacked`)
+    row_params = ("cb", "Rb", "hb", "sq", "lax", "ca", "ha", "hold", "hold_depth",
+                  "centre_tol", "square_cos")
+    #: per row, 1 where the grasp must close on a part (a stacked batch whose members differ
+    #: in ``hold``), or None: every row as ``hold`` says
+    hold_mask: torch.Tensor | None = None
 
     def stacked(self, members: Sequence[_PoseEnergy], rows: int) -> _PoseEnergy:
         """Every member's part boxes, one set per row, padded to the largest set with empty
-        boxes 100 m away (no overlap, no gradient)."""
+        boxes 100 m away (no overlap, no gradient). Members that need not close on a part
+        join those that must: their rows get a finger-gap box 100 m away and a ``hold_mask``
+        of 0, which drops every term of the closing (the shortfall, centring, squeeze and
+        square terms); a member without ``centre_tol`` or ``square_cos`` gets a tolerance
+        of 1 km or a cosine of -1, which no grasp exceeds or falls short of."""
         out = copy.copy(self)
         ms = [m for m in members if isinstance(m, GraspClear)]
         assert len(ms) == len(members)
+        assert len({m.n_clear for m in ms}) == 1, "members differ in their gripper boxes"
+        far = torch.tensor([0.0, 0.0, 100.0])
         out.cb = _stack_padded([m.cb for m in ms], torch.full((3,), 100.0), rows)
         out.Rb = _stack_padded([m.Rb for m in ms], torch.eye(3), rows)
         out.hb = _stack_padded([m.hb for m in ms], torch.zeros(3), rows)
         out.sq = _stack_padded([m.sq for m in ms], torch.zeros(4), rows)
         out.lax = _stack_padded([m.lax for m in ms], torch.zeros(3), rows)
+        out.ca = _stack_padded([m.ca for m in ms], far, rows)
+        out.ha = _stack_padded([m.ha for m in ms], torch.zeros(3), rows)
+
+        def per_row(values: Sequence[float]) -> torch.Tensor:
+            return torch.tensor(values, dtype=torch.float64).repeat_interleave(rows)
+
+        out.hold = any(m.hold for m in ms)
+        out.hold_mask = None if all(m.hold for m in ms) or not out.hold else per_row(
+            [float(m.hold) for m in ms])
+        out.hold_depth = per_row([m.hold_depth for m in ms])
+        out.centre_tol = None if all(m.centre_tol is None for m in ms) else per_row(
+            [1e3 if m.centre_tol is None else m.centre_tol for m in ms])
+        out.square_cos = None if all(m.square_cos is None for m in ms) else per_row(
+            [-1.0 if m.square_cos is None else m.square_cos for m in ms])
         return out
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:
         ((p, R),) = poses                                   # E in O: (N, 3), (N, 3, 3)
-        dt, N = p.dtype, p.shape[0]
+        dt = p.dtype
         cb, Rb, hb = self.cb.to(dt), self.Rb.to(dt), self.hb.to(dt)
         if cb.ndim == 2:                                    # one set of parts for every row
             cb, Rb, hb = cb[None], Rb[None], hb[None]       # (1, B, ...)
-        B = cb.shape[1]
-        ha = self.ha.to(dt) + self.margin * (torch.arange(len(self.ha)) < self.n_clear
-                                             ).to(dt)[:, None]   # (A, 3), axis-aligned in E
-        ca = p[:, None] + torch.einsum("nij,aj->nai", R, self.ca.to(dt))     # (N, A, 3) in O
-        axA = R.transpose(-1, -2)                           # (N, 3, 3): rows are E's axes
-        axB = Rb.transpose(-1, -2)                          # (·, B, 3, 3): rows, the parts'
-        # candidate axes of each (gripper box, part) pair: E's 3 (shared by all gripper
-        # boxes), the part's 3 and their 9 cross products -> (N, B, 15, 3)
-        cross = torch.cross(axA[:, None, :, None, :].expand(N, B, 3, 3, 3),
-                            axB[:, :, None, :, :].expand(N, B, 3, 3, 3), dim=-1)
-        cross = cross.reshape(N, B, 9, 3)
-        norm = cross.norm(dim=-1)
-        cross = cross / norm.clamp_min(1e-6)[..., None]
-        axes = torch.cat([axA[:, None].expand(N, B, 3, 3), axB.expand(N, B, 3, 3), cross], 2)
-        valid = torch.cat([torch.ones(N, B, 6, dtype=torch.bool), norm > 1e-6], dim=2)
-        rA = torch.einsum("nbkj,aj->nabk", (axes @ R[:, None]).abs(), ha)    # (N, A, B, 15)
-        rB = ((axes @ Rb).abs() * hb[:, :, None, :]).sum(-1)                 # (N, B, 15)
-        gap = (axes * cb[:, :, None, :]).sum(-1)[:, None] - torch.einsum("nbki,nai->nabk",
-                                                                          axes, ca)
-        overlap = rA + rB[:, None] - gap.abs()
-        overlap = torch.where(valid[:, None], overlap, torch.full_like(overlap, 1e3))
-        signed = overlap.min(dim=-1).values      # (N, A, B): < 0, the separation of a pair
+        ha, ca = self.ha.to(dt), self.ca.to(dt)     # (A, 3), or (N, A, 3): one set per row
+        per_row = ca.ndim == 3
+        ha = ha + self.margin * (torch.arange(ha.shape[-2]) < self.n_clear
+                                 ).to(dt)[:, None]           # axis-aligned in E
+        ha_ = ha[:, None] if per_row else ha[None, None]     # (·, 1, A, 3)
+        a = "na" if per_row else "a"
+        # the separating-axis test in E, where the gripper's boxes are axis-aligned (the
+        # usual form for two oriented boxes): M's columns are the parts' axes, t the offsets
+        # of the parts' centres from the boxes' centres
+        Rt = R.transpose(-1, -2)
+        M = Rt[:, None] @ Rb                                              # (N, B, 3, 3)
+        t = torch.einsum("nij,nbj->nbi", Rt, cb - p[:, None])[:, :, None] - (
+            ca[:, None] if per_row else ca[None, None])                   # (N, B, A, 3)
+        absM = M.abs()
+        hb_ = hb[:, :, None]                                              # (·, B, 1, 3)
+        # E's axes e_i: the box reaches h_i, the part Σ_j |M_ij| hb_j
+        over_E = ha_ + (absM * hb_).sum(-1)[:, :, None] - t.abs()         # (N, B, A, 3)
+        # the parts' axes m_j: the box reaches Σ_i |M_ij| h_i, the part hb_j
+        over_P = (torch.einsum(f"nbij,{a}i->nbaj", absM, ha) + hb_
+                  - torch.einsum("nbij,nbai->nbaj", M, t).abs())          # (N, B, A, 3)
+        # e_i x m_j, unit where it is no null vector (parallel axes)
+        # (e_i x m_j)_k = ±M_lj for the third index l (0 for k = i): (N, B, 3, 3, 3)
+        cross = (M[:, :, _CROSS_ROW] * _CROSS_SIGN.to(dt)[..., None]).transpose(-1, -2)
+        norm = (cross.square().sum(-1) + 1e-24).sqrt()     # no infinite gradient at 0
+        L = cross / norm.clamp_min(1e-6)[..., None]
+        r_part = (torch.einsum("nbijk,nbkl->nbijl", L, M).abs()
+                  * hb[:, :, None, None]).sum(-1)                          # (N, B, 3, 3)
+        over_C = (torch.einsum(f"nbijk,{a}k->nbaij", L.abs(), ha) + r_part[:, :, None]
+                  - torch.einsum("nbijk,nbak->nbaij", L, t).abs())        # (N, B, A, 3, 3)
+        over_C = torch.where((norm > 1e-6)[:, :, None], over_C, torch.full_like(over_C, 1e3))
+        over = torch.cat([over_E, over_P, over_C.flatten(-2)], dim=-1)    # (N, B, A, 15)
+        # (N, A, B): < 0, the separation of a pair
+        signed = over.min(dim=-1).values.transpose(1, 2)
         depth = signed[:, : self.n_clear].clamp_min(0.0)
         e = ((depth / POS_SCALE) ** 2).sum((-1, -2))
         if self.hold:
             # signed, so that a gap clear of every part is still drawn to the nearest one
             # (clamped, a grasp off the object had a constant shortfall and no gradient)
             held, which = signed[:, self.n_clear].max(dim=-1)          # (N,), part index
-            short = (self.hold_depth - held).clamp_min(0.0)
-            e = e + (short / POS_SCALE) ** 2
+            short = (_t(self.hold_depth, p) - held).clamp_min(0.0)
+            closing = (short / POS_SCALE) ** 2
             if self.centre_tol is not None:
-                e = e + self._off_centre(p, R, cb, Rb, hb, which)
-            e = e + self._off_radius(p, R, which)
+                closing = closing + self._off_centre(p, R, cb, Rb, hb, which)
+            closing = closing + self._off_radius(p, R, which)
             if self.square_cos is not None:
-                e = e + self._off_square(R, Rb, which)
+                closing = closing + self._off_square(R, Rb, which)
+            if self.hold_mask is not None:
+                closing = closing * self.hold_mask.to(dt)
+            e = e + closing
         return e
 
     def _off_square(self, R: torch.Tensor, Rb: torch.Tensor, which: torch.Tensor
@@ -627,7 +666,7 @@ class GraspClear(_PoseEnergy):
         cos = (perp[:, :, None] * Rp).sum(1).abs() * (1.0 - onehot)        # (N, 3)
         cos = cos.max(dim=-1).values / perp.norm(dim=-1).clamp_min(1e-6)
         bar = onehot.sum(-1) * (1.0 - ring)
-        short = (self.square_cos - cos).clamp_min(0.0) * bar
+        short = (_t(self.square_cos, R) - cos).clamp_min(0.0) * bar
         return (short * SQUEEZE_LEVER / POS_SCALE) ** 2
 
     def _off_radius(self, p: torch.Tensor, R: torch.Tensor, which: torch.Tensor
@@ -670,8 +709,13 @@ class GraspClear(_PoseEnergy):
         ring = (sq[rows, which, 3] if sq.ndim == 3 else sq[which, 3])[:, None]
         y = R[:, :, 1]
         off = (v * (ring * y + (1.0 - ring) * y.detach())).sum(-1).abs()
-        return ((off - self.centre_tol).clamp_min(0.0) / POS_SCALE) ** 2
+        return ((off - _t(self.centre_tol, p)).clamp_min(0.0) / POS_SCALE) ** 2
 
+
+#: E's axes crossed with a vector v: (e_i x v)_k = _CROSS_SIGN[i, k] v[_CROSS_ROW[i, k]]
+_CROSS_ROW = torch.tensor([[0, 2, 1], [2, 1, 0], [1, 0, 2]])
+_CROSS_SIGN = torch.tensor([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]],
+                           dtype=torch.float64)
 
 #: m: the lever that turns a grasp's angular shortfall from a ring's radius into a distance
 #: (about a finger's length)
