@@ -215,8 +215,8 @@ def resolve_overlap(overlap: bool | str) -> str:
 
 #: the share of the spatial score's batched groups (see :func:`split_spatial`) that runs
 #: beside the temporal score. Hammer Nail, 10 candidates, 50 sde steps, medians of 6 runs in
-#: alternation: 0.0 1.97 s, 0.2 1.77 s, 0.35 1.77 s, 0.5 1.94 s (the temporal score takes
-#: about 40% of the two together)
+#: alternation in one process (before the pose gathers used index_select): 0.0 1.97 s,
+#: 0.2 1.77 s, 0.35 1.77 s, 0.5 1.94 s (the temporal score takes about 40% of the two)
 BESIDE_SHARE = 0.25
 
 
