@@ -16,7 +16,6 @@ from gfc.compose.field import (
     annealed_weight,
     batched_terms,
     resolve_overlap,
-    split_spatial,
 )
 from gfc.data.library import load_library
 from gfc.diffusion.factor import StackedFactors
@@ -149,30 +148,6 @@ def one_thread():  # type: ignore[no-untyped-def]
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
-
-
-def test_the_spatial_terms_split_into_whole_groups_that_sum_to_the_score(hammer_nail
-                                                                        ) -> None:  # type: ignore
-    """The share of the spatial score computed beside the temporal one is made of whole
-    batched groups (each side still evaluates a group in one batch), both sides get some at
-    the default share, and the two parts add up to the whole spatial score."""
-    layout = hammer_nail
-    field = ComposedField(layout, overlap="off")
-    here, beside = field.split_terms()
-    assert here and beside and len(here) + len(beside) == len(layout.spatial)
-    pose = [t for t in layout.spatial
-            if getattr(t.energy, "grad", None) is None and _pose_nodes(t) is not None]
-    side = {id(t): 0 for t in here} | {id(t): 1 for t in beside}
-    for _, members in batched_terms(pose, pose_batch=True):
-        assert len({side[id(pose[i])] for i in members}) == 1
-    assert split_spatial(layout.spatial, 0.0)[1] == []
-    assert split_spatial(layout.spatial, 1.0)[1] == pose
-    x = torch.randn(5, layout.free_dim, generator=torch.Generator().manual_seed(6)) * 0.5
-    xf = field.full(x, 0.1)
-    whole = field.spatial_score(xf, 0.1)
-    parts = field.spatial_score(xf, 0.1, terms=here) + field.spatial_score(xf, 0.1,
-                                                                           terms=beside)
-    assert torch.allclose(parts, whole, rtol=1e-5, atol=1e-6 * float(whole.abs().max()))
 
 
 def test_the_temporal_score_in_a_child_process_is_the_serial_one(hammer_nail, one_thread

@@ -213,41 +213,15 @@ def resolve_overlap(overlap: bool | str) -> str:
     return mode
 
 
-#: the share of the spatial score's batched groups (see :func:`split_spatial`) that runs
-#: beside the temporal score. Hammer Nail, 10 candidates, 50 sde steps, medians of 6 runs in
-#: alternation in one process (before the pose gathers used index_select): 0.0 1.97 s,
-#: 0.2 1.77 s, 0.35 1.77 s, 0.5 1.94 s (the temporal score takes about 40% of the two)
-BESIDE_SHARE = 0.25
-
-
-def split_spatial(terms: list[SpatialTerm], share: float
-                  ) -> tuple[list[SpatialTerm], list[SpatialTerm]]:
-    """Spatial terms as (the rest, those of the last ``share`` of the pose-energy groups of
-    :func:`batched_terms`, in the plan's order). Whole groups, so that each side still
-    evaluates each of its groups in one batch; a rule of the terms alone, so that the split
-    and therefore the composed score do not depend on where or how fast either part runs."""
-    pose = [t for t in terms if _pose_nodes(t) is not None
-            and getattr(t.energy, "grad", None) is None and t.weight != 0.0]
-    groups = batched_terms(pose, pose_batch=True)
-    k = min(len(groups), max(0, int(round(share * len(groups)))))
-    chosen = {id(pose[i]) for _, m in groups[len(groups) - k:] for i in m}
-    return ([t for t in terms if id(t) not in chosen], [t for t in terms if id(t) in chosen])
-
-
 class ComposedField:
     """``stack_models``: learned models whose networks have one shape run as one stacked
     forward pass per step (the same function; False runs each model's own forward pass).
-    ``overlap`` (:data:`Overlap`): where the temporal score, with a share of the spatial
-    terms (:meth:`beside`, :func:`split_spatial`), runs while this thread computes the rest
-    of the spatial score (the same values in every mode: the parts are independent and
-    summed in one order).
+    ``overlap`` (:data:`Overlap`): where the temporal score runs while this thread computes
+    the spatial score (the same values: the two are independent and summed in one order).
     Both are mostly small tensor ops whose Python side holds the interpreter lock, so a
     second thread overlaps them only in part; a forked child process runs them on the second
     core. A field that started a child process stops it in :meth:`close` (or as a context
     manager, or when the field is garbage-collected)."""
-
-    #: the share of spatial groups that runs beside the temporal score (:data:`BESIDE_SHARE`)
-    beside_share = BESIDE_SHARE
 
     def __init__(self, layout: Layout, *, obs_noise: torch.Tensor | None = None,
                  stack_models: bool = True, overlap: bool | Overlap = True) -> None:
@@ -266,7 +240,6 @@ class ComposedField:
         # terms' nodes (_pose_nodes)
         self._split: dict[tuple[int, ...],
                           tuple[list[int], list[int], list[list[tuple[int, bool]]]]] = {}
-        self._parts: tuple[list[SpatialTerm], list[SpatialTerm]] | None = None
 
     def _batched(self, terms: list[SpatialTerm]
                  ) -> list[tuple[SpatialTerm, list[int], torch.Tensor]]:
@@ -382,7 +355,7 @@ class ComposedField:
             batch = self._pose_batches[key] = _pose_batch(terms, nodes, N, xg.dtype)
         U = batch.n_nodes
         # index_select, not indexing: its gradient is an index_add_, not an accumulating
-        # index_put_ (several times slower on these small tensors)
+        # index_put_
         p, R = vec9_to_pR(xg.index_select(1, batch.starts).reshape(N * U, 9))
         p, R = p.reshape(N, U, 3), R.reshape(N, U, 3, 3)
         if batch.any_read:   # read-only nodes: the same poses, without gradient
@@ -399,39 +372,25 @@ class ComposedField:
             total = total + (w[:, None] * e).sum()
         return total
 
-    def split_terms(self) -> tuple[list[SpatialTerm], list[SpatialTerm]]:
-        """The layout's spatial terms as (scored here, scored beside the temporal score)."""
-        if self._parts is None:
-            self._parts = split_spatial(self.layout.spatial, self.beside_share)
-        return self._parts
-
-    def beside(self, xf: torch.Tensor, sigma: float) -> torch.Tensor:
-        """What runs beside this thread's share of the spatial score: the compensated temporal
-        score (Eq. S4) plus the spatial terms of :meth:`split_terms`' second list."""
-        score = self.temporal_score(xf, sigma) * self.layout.comp_weight.to(xf.dtype)
-        terms = self.split_terms()[1]
-        return score + self.spatial_score(xf, sigma, terms=terms) if terms else score
-
     def __call__(self, x: torch.Tensor, sigma: float) -> torch.Tensor:
         self.evaluations += 1
         L = self.layout
         xf = self.full(x, sigma)
-        here = self.split_terms()[0]
-        if self.overlap != "off" and here and L.groups:
+        if self.overlap != "off" and L.spatial and L.groups:
             if self.overlap == "process":
-                other = self._in_process(xf, sigma)
+                temporal = self._in_process(xf, sigma)
             else:
-                other = _in_thread(self.beside, xf, sigma)
+                temporal = _in_thread(self.temporal_score, xf, sigma)
             try:
-                spatial = self.spatial_score(xf, sigma, terms=here)
+                spatial = self.spatial_score(xf, sigma)
             except BaseException:
                 self.close()       # the child's pending answer is dropped with it
                 raise
-            score = other() + spatial
+            score = temporal() * L.comp_weight.to(x.dtype) + spatial  # Eq. S4 compensation
         else:
-            score = self.beside(xf, sigma)
-            if here:
-                score = score + self.spatial_score(xf, sigma, terms=here)
+            score = self.temporal_score(xf, sigma) * L.comp_weight.to(x.dtype)   # Eq. S4
+            if L.spatial:
+                score = score + self.spatial_score(xf, sigma)
         return score[:, L.free_idx]
 
     def _in_process(self, xf: torch.Tensor, sigma: float) -> Any:
@@ -458,7 +417,7 @@ class ComposedField:
 
 
 class _TemporalProcess:
-    """A forked child process that computes ``field.beside`` on request. Its inputs and
+    """A forked child process that computes ``field.temporal_score`` on request. Its inputs and
     outputs live in shared memory (``x`` and ``out``, fixed shape), so a request is the σ sent
     through a pipe and the answer one short message back. The child ends when told to, when
     the pipe closes, or when its parent is gone."""
@@ -511,7 +470,7 @@ def _stop_process(proc: Any, conn: Connection) -> None:
 def _serve_temporal(field_ref: weakref.ref[ComposedField], conn: Connection,
                     parent_end: Connection, x: torch.Tensor, out: torch.Tensor, parent: int
                     ) -> None:
-    """The child's loop: σ in, ``field.beside(x, σ)`` into ``out``, None (or the
+    """The child's loop: σ in, ``field.temporal_score(x, σ)`` into ``out``, None (or the
     error's traceback) back; None in (or the pipe closed, or the parent gone) ends it."""
     field = field_ref()
     assert field is not None
@@ -531,7 +490,7 @@ def _serve_temporal(field_ref: weakref.ref[ComposedField], conn: Connection,
             return
         try:
             with torch.no_grad():
-                out.copy_(field.beside(x, sigma))
+                out.copy_(field.temporal_score(x, sigma))
             answer = None
         except Exception:
             answer = traceback.format_exc()
