@@ -46,6 +46,12 @@ def _rotate(R: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 Poses = Sequence[tuple[torch.Tensor, torch.Tensor]]
 
 
+def _per_row(values: Sequence[object], rows: int) -> torch.Tensor:
+    """Members' values (numbers or equal-length tuples), each repeated for ``rows`` rows: the
+    member-major order of a stacked batch."""
+    return torch.tensor(values, dtype=torch.float64).repeat_interleave(rows, dim=0)
+
+
 def _stack_padded(rows: Sequence[torch.Tensor], fill: torch.Tensor, repeat: int
                   ) -> torch.Tensor:
     """Members' sets (each (S_i, ...)) stacked to (M, S, ...), padded to the largest S with
@@ -88,8 +94,7 @@ class _PoseEnergy:
         candidates per member. Members must differ from this energy in row parameters only."""
         out = copy.copy(self)
         for name in self.row_params:
-            v = torch.tensor([getattr(m, name) for m in members], dtype=torch.float64)
-            setattr(out, name, v.repeat_interleave(rows, dim=0))
+            setattr(out, name, _per_row([getattr(m, name) for m in members], rows))
         return out
 
 
@@ -578,18 +583,14 @@ class GraspClear(_PoseEnergy):
         out.lax = _stack_padded([m.lax for m in ms], torch.zeros(3), rows)
         out.ca = _stack_padded([m.ca for m in ms], far, rows)
         out.ha = _stack_padded([m.ha for m in ms], torch.zeros(3), rows)
-
-        def per_row(values: Sequence[float]) -> torch.Tensor:
-            return torch.tensor(values, dtype=torch.float64).repeat_interleave(rows)
-
         out.hold = any(m.hold for m in ms)
-        out.hold_mask = None if all(m.hold for m in ms) or not out.hold else per_row(
-            [float(m.hold) for m in ms])
-        out.hold_depth = per_row([m.hold_depth for m in ms])
-        out.centre_tol = None if all(m.centre_tol is None for m in ms) else per_row(
-            [1e3 if m.centre_tol is None else m.centre_tol for m in ms])
-        out.square_cos = None if all(m.square_cos is None for m in ms) else per_row(
-            [-1.0 if m.square_cos is None else m.square_cos for m in ms])
+        out.hold_mask = None if all(m.hold for m in ms) or not out.hold else _per_row(
+            [float(m.hold) for m in ms], rows)
+        out.hold_depth = _per_row([m.hold_depth for m in ms], rows)
+        out.centre_tol = None if all(m.centre_tol is None for m in ms) else _per_row(
+            [1e3 if m.centre_tol is None else m.centre_tol for m in ms], rows)
+        out.square_cos = None if all(m.square_cos is None for m in ms) else _per_row(
+            [-1.0 if m.square_cos is None else m.square_cos for m in ms], rows)
         return out
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:
