@@ -272,6 +272,50 @@ def test_grasp_clear_with_hold_needs_the_object_between_the_fingers() -> None:
     assert abs(c[1] + h[1] - (finger[0][1] - finger[1][1])) < 1e-9
 
 
+def test_mug_rim_grasp_is_held_between_the_pads() -> None:
+    """A mug's hold is measured between the fingers' pads: a hand tilted along the rim wall
+    whose finger gap box reaches the wall's 10 mm with a pad's corner (it met the mugs' former
+    hold exactly) is 4 mm or more short of the pads' 8 mm; a hand straight down on the rim,
+    the wall 12 mm up between the pads, meets both."""
+    from gfc.compose.spatial import GraspClear, part_boxes_O
+    from gfc.geometry import POS_SCALE
+    from gfc.sim.objects import KINDS
+    from gfc.skills.regrasp import GRIPPER_BOXES_E
+    from gfc.tasks.compile import (
+        FINGER_GAP_E,
+        FINGER_PADS_E,
+        GRASP_CENTRE_TOL,
+        GRASP_HOLD_PADS_KIND,
+        GRASP_SQUARE_COS,
+        grasp_clear,
+        part_rings_O,
+    )
+
+    kind = "mug_pink"
+    parts = part_boxes_O(KINDS[kind])
+    pads = grasp_clear(kind)
+    assert pads.hold_depth == GRASP_HOLD_PADS_KIND[kind] == 0.008
+    gap = GraspClear(GRIPPER_BOXES_E, parts, 0.0, hold_E=FINGER_GAP_E, hold_depth=0.010,
+                     centre_tol=GRASP_CENTRE_TOL, rings_O=part_rings_O(KINDS[kind]),
+                     square_cos=GRASP_SQUARE_COS)
+    X_wall, h = max(parts, key=lambda p: np.asarray(p[0])[1, 3])
+    X_wall = np.asarray(X_wall)
+    top = X_wall[:3, 3] + X_wall[:3, 2] * h[2]          # the wall's top, mid-segment
+    radial, tangent = X_wall[:3, 0], X_wall[:3, 1]       # the wall's thin side and its length
+
+    def grasp(tilt: float, dz: float) -> np.ndarray:     # closing across the wall
+        ez = np.cos(tilt) * np.array([0.0, 0.0, -1.0]) + np.sin(tilt) * tangent
+        return gm.make(top + np.array([0.0, 0.0, dz]), np.c_[np.cross(radial, ez), radial, ez])
+
+    tilted, straight_down = grasp(0.8, 0.008), grasp(0.0, -0.012)
+    assert _e(gap, tilted) == 0.0
+    assert np.sqrt(_e(pads, tilted)) * POS_SCALE > 0.004
+    assert _e(gap, straight_down) == 0.0 == _e(pads, straight_down)
+    # the pads' box lies inside the gap's, within the fingers' reach along the approach
+    (cp, hp), (cg, hg) = FINGER_PADS_E, FINGER_GAP_E
+    assert all(abs(cp[i]) + hp[i] <= abs(cg[i]) + hg[i] + 1e-9 for i in range(3))
+
+
 def test_gripper_above_is_the_hands_lowest_point_over_the_surface() -> None:
     """GripperAbove on (X_WO, X_OG): zero for a hand from above with its fingertips over the
     surface; for a hand from below, the squared shortfall of each box's lowest corner, the

@@ -923,7 +923,16 @@ def pour_aligned(kind_dst: str, kind_src: str) -> PointOffset:
 #: handle (7-9 mm deep), and it closed on nothing
 FINGER_GAP_E = ((0.0, 0.0, -0.0195), (0.0145, 0.036, 0.0305))
 GRASP_HOLD_DEPTH = 0.015
-GRASP_HOLD_DEPTH_KIND = {"mug_pink": 0.010, "mug_green": 0.010}
+#: the space between the fingers' pads alone, in E: the Panda finger's collision mesh touches
+#: with its last 18 mm (z_E -10.4 to 7.2 mm), 17.5 mm wide (x_E), its inner face recessed
+#: further in; the gap box above reaches past the pads' corners and down to the fingers' base
+FINGER_PADS_E = ((0.0, 0.0, -0.0016), (0.0088, 0.036, 0.0088))
+#: kinds whose hold is measured between the pads, and how deep (m). A mug's 6 mm rim wall,
+#: pinched by a hand tilted along it, met the gap box's 10 mm with a pad's corner alone: of
+#: 233 Pour Cup pick grasps (12 scenes, every candidate), the 19 that slipped or stayed on
+#: the table had the wall under 8 mm into the pads (17 of them under 6 mm), and none of the
+#: 183 at 8 mm or more slipped; the handle grasps, none slipping, reach 7.3 mm or more in 95%
+GRASP_HOLD_PADS_KIND = {"mug_pink": 0.008, "mug_green": 0.008}
 #: m off the middle between the fingers (along the closing axis) that a grasp may hold the
 #: centre line of the part it closes on. Hand-over grasps of Hammer Place were planned a median
 #: 2.8 cm across the handle: one finger touched first and the hand closed to 0-1.8 cm on an
@@ -950,11 +959,14 @@ def open_above(kind: str) -> list[tuple[np.ndarray, float]]:
 
 def grasp_clear(kind: str) -> GraspClear:
     """The open gripper's boxes (gfc.skills.regrasp.GRIPPER_BOXES_E) clear of a kind's parts,
-    its finger gap closing on one of them."""
+    its finger gap (for GRASP_HOLD_PADS_KIND, the space between its pads) closing on one of
+    them."""
     from gfc.skills.regrasp import GRIPPER_BOXES_E
 
-    return GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS[kind]), 0.0, hold_E=FINGER_GAP_E,
-                      hold_depth=GRASP_HOLD_DEPTH_KIND.get(kind, GRASP_HOLD_DEPTH),
+    pads = kind in GRASP_HOLD_PADS_KIND
+    return GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS[kind]), 0.0,
+                      hold_E=FINGER_PADS_E if pads else FINGER_GAP_E,
+                      hold_depth=GRASP_HOLD_PADS_KIND[kind] if pads else GRASP_HOLD_DEPTH,
                       centre_tol=GRASP_CENTRE_TOL, rings_O=part_rings_O(KINDS[kind]),
                       square_cos=GRASP_SQUARE_COS)
 
