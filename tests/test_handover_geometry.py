@@ -313,7 +313,8 @@ def test_mug_rim_grasp_is_held_between_the_pads() -> None:
     assert _e(gap, straight_down) == 0.0 == _e(pads, straight_down)
     # the pads' box lies inside the gap's, within the fingers' reach along the approach
     (cp, hp), (cg, hg) = FINGER_PADS_E, FINGER_GAP_E
-    assert all(abs(cp[i]) + hp[i] <= abs(cg[i]) + hg[i] + 1e-9 for i in range(3))
+    assert all(cg[i] - hg[i] - 1e-9 <= cp[i] - hp[i] and cp[i] + hp[i] <= cg[i] + hg[i] + 1e-9
+               for i in range(3))
 
 
 def test_gripper_above_is_the_hands_lowest_point_over_the_surface() -> None:

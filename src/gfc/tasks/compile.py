@@ -917,8 +917,9 @@ def pour_aligned(kind_dst: str, kind_src: str) -> PointOffset:
 #: the space between the open fingers in E (inside GRIPPER_BOXES_E's finger boxes), and how
 #: far some part of the grasped object reaches into it at least (the separating-axis depth).
 #: The grasps that held their object through a collected Move (403-420 per kind) have it
-#: 17-18 mm or more in 99% of them (median 20-26 mm); the mugs' thin handles 8 mm (5%: 14 mm),
-#: and they keep the 10 mm all kinds had before. At 10 mm, Hammer Place's projection met a
+#: 17-18 mm or more in 99% of them (median 20-26 mm); the mugs' thin handles 8 mm (5%: 14 mm):
+#: the mugs kept the 10 mm all kinds had before, and are measured between the pads since
+#: (GRASP_HOLD_PADS_KIND). At 10 mm, Hammer Place's projection met a
 #: hand-over grasp's hand-above-the-box condition by sliding it 4 cm up the hammer, off the
 #: handle (7-9 mm deep), and it closed on nothing
 FINGER_GAP_E = ((0.0, 0.0, -0.0195), (0.0145, 0.036, 0.0305))
