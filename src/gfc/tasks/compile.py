@@ -964,10 +964,10 @@ def grasp_clear(kind: str) -> GraspClear:
     them."""
     from gfc.skills.regrasp import GRIPPER_BOXES_E
 
-    pads = kind in GRASP_HOLD_PADS_KIND
-    return GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS[kind]), 0.0,
-                      hold_E=FINGER_PADS_E if pads else FINGER_GAP_E,
-                      hold_depth=GRASP_HOLD_PADS_KIND[kind] if pads else GRASP_HOLD_DEPTH,
+    hold_E, depth = ((FINGER_PADS_E, GRASP_HOLD_PADS_KIND[kind]) if kind in GRASP_HOLD_PADS_KIND
+                     else (FINGER_GAP_E, GRASP_HOLD_DEPTH))
+    return GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS[kind]), 0.0, hold_E=hold_E,
+                      hold_depth=depth,
                       centre_tol=GRASP_CENTRE_TOL, rings_O=part_rings_O(KINDS[kind]),
                       square_cos=GRASP_SQUARE_COS)
 
