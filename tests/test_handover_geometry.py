@@ -401,21 +401,35 @@ def test_hand_over_candidate_is_clear_and_reachable_first() -> None:
 def test_grasp_off_the_hammer_handle_violates_the_hold() -> None:
     """A top grasp at the handle's centre holds. One whose finger gap reaches 8 mm into the
     handle (as the hand-over grasps did that Hammer Place's projection had slid up the
-    hammer, 7-9 mm) met the 10 mm hold within the planner's tolerance; the 15 mm hold is
-    violated beyond it."""
+    hammer, 7-9 mm) met a 10 mm hold in the gap within the planner's tolerance, and violates
+    a 15 mm one beyond it; the hammer's hold between the pads (4 mm of handle there) too."""
+    from gfc.compose.spatial import GraspClear
     from gfc.eval.planner import CONSTRAINT_TOL
-    from gfc.tasks.compile import FINGER_GAP_E, GRASP_HOLD_DEPTH, grasp_clear
+    from gfc.sim.objects import KINDS
+    from gfc.skills.regrasp import GRIPPER_BOXES_E
+    from gfc.tasks.compile import (
+        FINGER_GAP_E,
+        FINGER_PADS_E,
+        GRASP_HOLD_DEPTH,
+        GRASP_HOLD_PADS_KIND,
+        grasp_clear,
+        part_boxes_O,
+    )
 
     holding = grasp_clear("hammer")
-    assert holding.hold_depth == GRASP_HOLD_DEPTH == 0.015
+    assert holding.hold_depth == GRASP_HOLD_PADS_KIND["hammer"]
+    assert np.allclose(holding.ca[-1].numpy(), FINGER_PADS_E[0])
     down = gm.rot_x(np.pi)               # top-down, the fingers closing across the handle
     assert _e(holding, gm.make((-0.1, 0.0, 0.0), down)) == 0.0
     tip = FINGER_GAP_E[0][2] + FINGER_GAP_E[1][2]           # the gap's end beyond E (z_E)
     shallow = gm.make((-0.1, 0.0, 0.015 + tip - 0.008), down)  # the handle 8 mm into the gap
-    holding.hold_depth = 0.010
-    assert _e(holding, shallow) < CONSTRAINT_TOL
-    holding.hold_depth = GRASP_HOLD_DEPTH
     assert _e(holding, shallow) > CONSTRAINT_TOL
+    in_gap = GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS["hammer"]), 0.0,
+                        hold_E=FINGER_GAP_E, hold_depth=0.010)
+    assert _e(in_gap, gm.make((-0.1, 0.0, 0.0), down)) == 0.0
+    assert _e(in_gap, shallow) < CONSTRAINT_TOL
+    in_gap.hold_depth = GRASP_HOLD_DEPTH
+    assert _e(in_gap, shallow) > CONSTRAINT_TOL
 
 
 def test_grasp_hold_keeps_the_part_centred_between_the_fingers() -> None:
@@ -632,6 +646,43 @@ def test_grasp_on_a_bar_closes_square_across_it() -> None:
               gm.rot_x(np.pi) @ gm.rot_z(np.pi / 4)):
         X = gm.make(R @ np.array([0.0, 0.0, -(top - 0.01)]), R)
         assert _e(cube, X) == 0.0
+
+
+def test_grasp_on_a_bar_does_not_close_along_it() -> None:
+    """A grasp from above turned about its approach axis keeps costing nothing up to 45
+    degrees from square; turned 70 degrees, its fingers closing nearly along the handle
+    (those slipped in Hammer Place's pick and hand-over scans), it costs the squared excess
+    of |cos| to the handle's axis over BAR_ALONG_COS, over SQUEEZE_LEVER, which the
+    projected square term alone left at zero. On the head (its long axis O's y) the same."""
+    from gfc.compose.spatial import BAR_ALONG_COS, SQUEEZE_LEVER
+    from gfc.eval.planner import CONSTRAINT_TOL
+    from gfc.geometry import POS_SCALE
+    from gfc.sim.objects import KINDS
+    from gfc.tasks.compile import grasp_clear
+
+    k = KINDS["hammer"]
+    holding = grasp_clear("hammer")
+
+    def from_above(part_name: str, yaw_deg: float) -> np.ndarray:
+        part = next(p for p in k.parts if p.name == part_name)
+        X_OP = k.part_pose_O(part)
+        # square across the part: closing along O's y on the handle, O's x on the head
+        base = 0.0 if part_name == "handle" else 90.0
+        R = gm.rot_x(np.pi) @ gm.rot_z(np.deg2rad(base + yaw_deg))
+        return X_OP @ gm.make(np.array([0.0, 0.0, part.size[2] / 2 - 0.01]), R)
+
+    assert _e(holding, from_above("handle", 44.0)) == 0.0
+    square_cos = holding.square_cos
+    want = ((np.sin(np.deg2rad(70.0)) - BAR_ALONG_COS) * SQUEEZE_LEVER / POS_SCALE) ** 2
+    assert want > CONSTRAINT_TOL
+    for part_name in ("handle", "head"):
+        X = from_above(part_name, 70.0)
+        got = _e(holding, X)
+        holding.square_cos = None      # the finger boxes and the hold alone
+        rest = _e(holding, X)
+        holding.square_cos = square_cos
+        # seen along the bar the closing axis lies on a side: the along term is all it adds
+        assert got - rest == pytest.approx(want, rel=1e-6), part_name
 
 
 def test_centring_a_grasp_moves_it_rather_than_rolling_it() -> None:

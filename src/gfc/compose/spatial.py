@@ -15,6 +15,7 @@ quaternions q₁, q₂, the quaternion distance, without its sign ambiguity).
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Sequence
 
 import torch
@@ -506,7 +507,8 @@ class GraspClear(_PoseEnergy):
                  hold_E: tuple[Sequence[float], Sequence[float]] | None = None,
                  hold_depth: float = 0.0, centre_tol: float | None = None,
                  rings_O: Sequence[Sequence[float] | None] | None = None,
-                 squeeze_cos: float = 0.85, square_cos: float | None = None) -> None:
+                 squeeze_cos: float = 0.85, square_cos: float | None = None,
+                 along_cos: float | None = None) -> None:
         """``boxes_E``: (centre, half extents) axis-aligned in E; ``boxes_O``: (pose 4x4 in
         O, half extents). ``hold_E``: a box in E (the space between the fingers) that some
         part must reach into by at least ``hold_depth`` — the squared shortfall is added — so
@@ -522,7 +524,9 @@ class GraspClear(_PoseEnergy):
         ``square_cos`` (with ``hold_E``): a grasp on a bar (a part at least LONG_AXIS_RATIO
         times longer than its next side, no ring segment) closes square across it: the
         closing axis, seen along the bar's long axis, lies along one of its other axes to
-        ``square_cos`` (|cos|) — the shortfall over SQUEEZE_LEVER, squared, is added. A
+        ``square_cos`` (|cos|) — the shortfall over SQUEEZE_LEVER, squared, is added — and
+        with ``along_cos`` (|cos|, e.g. BAR_ALONG_COS), at most that along the long axis
+        itself (the excess likewise). A
         part without a long axis (a cube) is free of it: a cube in a box is grasped along its
         diagonal, where the open fingers miss the walls. Fingers rolled about a bar's long
         axis pinch two of its edges, and the bar turns out of them once nothing else holds it
@@ -549,6 +553,9 @@ class GraspClear(_PoseEnergy):
                                 for c in rings], dtype=f64)
         self.squeeze_cos = float(squeeze_cos)
         self.square_cos = None if square_cos is None else float(square_cos)
+        self.along_cos = None if along_cos is None else float(along_cos)
+        if self.along_cos is not None and self.square_cos is None:
+            raise ValueError("along_cos needs square_cos (both are the bar terms)")
         # (B, 3): each part's long axis, one-hot in the part's frame (zeros where none)
         self.lax = torch.zeros(len(self.hb), 3, dtype=f64)
         for i, h in enumerate(self.hb.tolist()):
@@ -559,7 +566,7 @@ class GraspClear(_PoseEnergy):
     #: the object's parts, the gripper's boxes and whether (and how) the grasp must close on
     #: a part may differ between terms of one batch (see :meth:`stacked`)
     row_params = ("cb", "Rb", "hb", "sq", "lax", "ca", "ha", "hold", "hold_depth",
-                  "centre_tol", "square_cos")
+                  "centre_tol", "square_cos", "along_cos")
     #: per row, 1 where the grasp must close on a part (a stacked batch whose members differ
     #: in ``hold``), or None: every row as ``hold`` says
     hold_mask: torch.Tensor | None = None
@@ -569,8 +576,9 @@ class GraspClear(_PoseEnergy):
         boxes 100 m away (no overlap, no gradient). Members that need not close on a part
         join those that must: their rows get a finger-gap box 100 m away and a ``hold_mask``
         of 0, which drops every term of the closing (the shortfall, centring, squeeze and
-        square terms); a member without ``centre_tol`` or ``square_cos`` gets a tolerance
-        of 1 km or a cosine of -1, which no grasp exceeds or falls short of."""
+        square terms); a member without ``centre_tol``, ``square_cos`` or ``along_cos``
+        gets a tolerance of 1 km or a cosine of -1 (2 for ``along_cos``), which no grasp
+        exceeds or falls short of."""
         out = copy.copy(self)
         ms = [m for m in members if isinstance(m, GraspClear)]
         assert len(ms) == len(members)
@@ -591,6 +599,8 @@ class GraspClear(_PoseEnergy):
             [1e3 if m.centre_tol is None else m.centre_tol for m in ms], rows)
         out.square_cos = None if all(m.square_cos is None for m in ms) else _per_row(
             [-1.0 if m.square_cos is None else m.square_cos for m in ms], rows)
+        out.along_cos = None if all(m.along_cos is None for m in ms) else _per_row(
+            [2.0 if m.along_cos is None else m.along_cos for m in ms], rows)
         return out
 
     def energy_poses(self, poses: Poses) -> torch.Tensor:
@@ -654,7 +664,8 @@ class GraspClear(_PoseEnergy):
                     ) -> torch.Tensor:
         """The squared shortfall, over SQUEEZE_LEVER, of the closing axis's |cos| to the
         nearest axis of the held part ``which`` across its long axis (see ``square_cos``),
-        for bars that are no ring segments."""
+        plus the excess of its |cos| to the long axis over ``along_cos`` (if set), for bars
+        that are no ring segments."""
         N, dt = R.shape[0], R.dtype
         rows = torch.arange(N)
         sq, lax = self.sq.to(dt), self.lax.to(dt)
@@ -668,7 +679,13 @@ class GraspClear(_PoseEnergy):
         cos = cos.max(dim=-1).values / perp.norm(dim=-1).clamp_min(1e-6)
         bar = onehot.sum(-1) * (1.0 - ring)
         short = (_t(self.square_cos, R) - cos).clamp_min(0.0) * bar
-        return (short * SQUEEZE_LEVER / POS_SCALE) ** 2
+        e = short ** 2
+        if self.along_cos is not None:
+            # and not along the long axis, where the projection above loses its meaning
+            # (its length goes to zero and its direction is free)
+            over = ((y * a).sum(-1).abs() - _t(self.along_cos, R)).clamp_min(0.0) * bar
+            e = e + over ** 2
+        return e * (SQUEEZE_LEVER / POS_SCALE) ** 2
 
     def _off_radius(self, p: torch.Tensor, R: torch.Tensor, which: torch.Tensor
                     ) -> torch.Tensor:
@@ -725,6 +742,12 @@ SQUEEZE_LEVER = 0.05
 #: bar (GraspClear's square_cos: a hammer's handle and head, a nail's shaft, a lid's knob; a
 #: cube is none)
 LONG_AXIS_RATIO = 1.5
+#: |cos| between a grasp's closing axis and the long axis of the bar it closes on, at most
+#: (45 degrees: nearer across the bar than along it; GraspClear's along_cos). Fingers that
+#: close along a bar meet its end and its edges: of 63 hammer grasps executed in 4 Hammer
+#: Place scenes, the 6 with the closing axis 55-79 degrees from square all slipped, the
+#: projected square term blind to them; the picks turned up to 49 degrees from square held
+BAR_ALONG_COS = math.cos(math.radians(45.0))
 
 
 def long_axis(size: Sequence[float]) -> int | None:

@@ -23,6 +23,7 @@ import numpy as np
 from gfc import geometry as gm
 from gfc.compose.analytic import QuadraticEnergy
 from gfc.compose.spatial import (
+    BAR_ALONG_COS,
     AheadAlong,
     ClearOfColumn,
     FootprintInside,
@@ -933,7 +934,7 @@ FINGER_PADS_E = ((0.0, 0.0, -0.0016), (0.0088, 0.036, 0.0088))
 #: 233 Pour Cup pick grasps (12 scenes, every candidate), the 19 that slipped or stayed on
 #: the table had the wall under 8 mm into the pads (17 of them under 6 mm), and none of the
 #: 183 at 8 mm or more slipped; the handle grasps, none slipping, reach 7.3 mm or more in 95%
-GRASP_HOLD_PADS_KIND = {"mug_pink": 0.008, "mug_green": 0.008}
+GRASP_HOLD_PADS_KIND = {"mug_pink": 0.008, "mug_green": 0.008, "hammer": 0.012}
 #: m off the middle between the fingers (along the closing axis) that a grasp may hold the
 #: centre line of the part it closes on. Hand-over grasps of Hammer Place were planned a median
 #: 2.8 cm across the handle: one finger touched first and the hand closed to 0-1.8 cm on an
@@ -942,6 +943,10 @@ GRASP_CENTRE_TOL = 0.01
 #: |cos| to which a grasp's closing axis lies square across the part it closes on (within
 #: 15 degrees; the collected grasps' roll noise is 0.1 rad): GraspClear's square_cos
 GRASP_SQUARE_COS = float(np.cos(np.radians(15.0)))
+#: kinds whose grasps on a bar also keep their closing axis off its long axis (GraspClear's
+#: along_cos, BAR_ALONG_COS): measured on the hammer alone (see BAR_ALONG_COS), so the other
+#: kinds' energies stay as they were
+GRASP_ALONG_KINDS = ("hammer",)
 
 
 #: the height (m) of the column above a mug's opening that a pour into it needs free
@@ -969,7 +974,8 @@ def grasp_clear(kind: str) -> GraspClear:
     return GraspClear(GRIPPER_BOXES_E, part_boxes_O(KINDS[kind]), 0.0, hold_E=hold_E,
                       hold_depth=depth,
                       centre_tol=GRASP_CENTRE_TOL, rings_O=part_rings_O(KINDS[kind]),
-                      square_cos=GRASP_SQUARE_COS)
+                      square_cos=GRASP_SQUARE_COS,
+                      along_cos=BAR_ALONG_COS if kind in GRASP_ALONG_KINDS else None)
 
 
 def grasp_clear_of_walls(X_WO: np.ndarray, box: ObjectSpec) -> GraspClear:
