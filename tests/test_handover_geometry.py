@@ -653,7 +653,8 @@ def test_grasp_on_a_bar_does_not_close_along_it() -> None:
     degrees from square; turned 70 degrees, its fingers closing nearly along the handle
     (those slipped in Hammer Place's pick and hand-over scans), it costs the squared excess
     of |cos| to the handle's axis over BAR_ALONG_COS, over SQUEEZE_LEVER, which the
-    projected square term alone left at zero. On the head (its long axis O's y) the same."""
+    projected square term alone left at zero. On the head (its long axis O's y) the same.
+    Other kinds keep the projected term alone."""
     from gfc.compose.spatial import BAR_ALONG_COS, SQUEEZE_LEVER
     from gfc.eval.planner import CONSTRAINT_TOL
     from gfc.geometry import POS_SCALE
@@ -683,6 +684,8 @@ def test_grasp_on_a_bar_does_not_close_along_it() -> None:
         holding.square_cos = square_cos
         # seen along the bar the closing axis lies on a side: the along term is all it adds
         assert got - rest == pytest.approx(want, rel=1e-6), part_name
+    # measured on the hammer alone: the other kinds' grasp energies are as they were
+    assert all(grasp_clear(kind).along_cos is None for kind in ("nail", "lid", "pot"))
 
 
 def test_centring_a_grasp_moves_it_rather_than_rolling_it() -> None:
