@@ -934,9 +934,10 @@ FINGER_PADS_E = ((0.0, 0.0, -0.0016), (0.0088, 0.036, 0.0088))
 #: 233 Pour Cup pick grasps (12 scenes, every candidate), the 19 that slipped or stayed on
 #: the table had the wall under 8 mm into the pads (17 of them under 6 mm), and none of the
 #: 183 at 8 mm or more slipped; the handle grasps, none slipping, reach 7.3 mm or more in 95%.
-#: The hammer: of 190 grasps executed in 4 Hammer Place scenes (every candidate's pick and
-#: hand-over), the picks reaching 12 mm or more into the pads slipped 0 times in 67, those
-#: under it 11 in 44; the receiving hand's 2 in 45 and 14 in 39. At 15 mm into the gap, a
+#: The hammer: of 196 grasps executed in Hammer Place scenes 200-207 (every candidate's pick
+#: and hand-over; 200-203 planned twice), the picks reaching 12 mm or more into the pads
+#: slipped 0 times in 67, those under it 11 in 44; the receiving hand's 2 in 45 and 14 in
+#: 40. At 15 mm into the gap, a
 #: grasp from above has 11 mm between the pads
 GRASP_HOLD_PADS_KIND = {"mug_pink": 0.008, "mug_green": 0.008, "hammer": 0.012}
 #: m off the middle between the fingers (along the closing axis) that a grasp may hold the
