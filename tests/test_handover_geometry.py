@@ -711,3 +711,38 @@ def test_centring_a_grasp_moves_it_rather_than_rolling_it() -> None:
     g = g[0].numpy()
     assert abs(g[2]) > 0.0 and g[2] > 0.0               # descent lowers it toward the centre
     assert np.abs(g[3:]).max() < 1e-9                   # and leaves the rotation as it is
+
+
+def test_placing_hand_clear_of_the_box_walls_is_the_rankings_check() -> None:
+    """Hammer Place's place into the box carries a constraint on the releasing gripper: its
+    hand and wrist clear of the box's walls. It costs nothing exactly where the ranking's
+    wall check (gripper_clears_walls) passes, over release poses around the box, turned and
+    tilted at random; a hand lowered across a wall costs more the deeper it goes."""
+    from gfc.sim.scene import make_task_scene
+    from gfc.skills.place import gripper_clears_walls
+    from gfc.tasks import task_path
+    from gfc.tasks.compile import compile_task
+    from gfc.tasks.spec import load_task
+    from test_tasks import StubLibrary
+
+    task = load_task(task_path("hammer_place"))
+    ct = compile_task(task, make_task_scene("hammer_place", 0), StubLibrary())
+    (f,) = [f for f in ct.graph.spatial if f.name.startswith("hand clear of box's walls")]
+    box = ct.scene.object("box")
+    rng = np.random.default_rng(0)
+    agree = clear = 0
+    for _ in range(300):
+        p = box.X_WO[:3, 3] + rng.uniform((-0.2, -0.2, -0.08), (0.2, 0.2, 0.1))
+        R = gm.rot_x(np.pi) @ gm.rot_z(rng.uniform(-np.pi, np.pi)) @ gm.rot_x(
+            rng.uniform(-0.4, 0.4))
+        X_WE = gm.make(p, R)
+        ok = gripper_clears_walls(X_WE, box.kind, box.X_WO)
+        agree += (_e(f.energy, X_WE) == 0.0) == ok
+        clear += ok
+    assert agree == 300
+    assert 30 < clear < 270
+    # straight down over a side wall (in the box's frame), the fingertips 2, 4 and 6 cm
+    # under the box's centre: the hand's lowest face 1.5, 3.5 and 5.5 cm into the wall
+    es = [_e(f.energy, box.X_WO @ gm.make((0.0, 0.105, z), gm.rot_x(np.pi)))
+          for z in (0.0, -0.02, -0.04, -0.06)]
+    assert es[0] == 0.0 < es[1] < es[2] < es[3]

@@ -670,6 +670,21 @@ class _Builder:
                 f"hand above {target} ({c.arm}) @{c.step}",
                 (b.nodes["effect_obj"], str(self.grasp[c.arm])),
                 GripperAbove(GRIPPER_BOXES_E, float(X_WT[2, 3]), HAND_ABOVE_MARGIN), CW))
+            pre_box = b.nodes.get("pre_target")
+            if kind_t in BOX_INNER and "effect_ee" in b.nodes and pre_box is not None and \
+                    self.graph.nodes[pre_box].is_observed:
+                # and, into a box, the hand and wrist clear of its walls at the release (the
+                # ranking's placements_clear, as a constraint): of Hammer Nail v2's
+                # executions at 1a67985 that reached the hammer's place into box1, 7 of 18
+                # failed with the hand or a finger in a wall
+                from gfc.skills.place import box_walls_O, hand_boxes_E
+
+                X_W_box = gm.vec9_to_pose(np.asarray(self.graph.nodes[pre_box].observed,
+                                                     dtype=float))
+                walls_W = [(X_W_box @ X, h) for X, h in box_walls_O(kind_t)]
+                self.graph.spatial.append(SpatialFactor(
+                    f"hand clear of {target}'s walls ({c.arm}) @{c.step}",
+                    (b.nodes["effect_ee"],), GraspClear(hand_boxes_E(), walls_W, 0.0), CW))
         if c.skill == "place" and "effect_obj" in b.nodes and not covering(
                 self.kinds[c.args["obj"]], self.kinds[c.args["target"]]):
             # the placed object rests flat (a cube on any face, the others as designed): a
