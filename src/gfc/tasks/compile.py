@@ -675,8 +675,8 @@ class _Builder:
                     self.graph.nodes[pre_box].is_observed:
                 # and, into a box, the hand and wrist clear of its walls at the release (the
                 # ranking's placements_clear, as a constraint): of Hammer Nail v2's
-                # executions at 1a67985 that reached the hammer's place into box1, 7 of 18
-                # failed with the hand or a finger in a wall
+                # executions at 1a67985 (24 trials) that reached the hammer's place into
+                # box1, 6 of 14 failed with the hand or a finger in a wall
                 from gfc.skills.place import box_walls_O, hand_boxes_E
 
                 X_W_box = gm.vec9_to_pose(np.asarray(self.graph.nodes[pre_box].observed,
