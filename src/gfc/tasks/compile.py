@@ -935,7 +935,7 @@ def pour_aligned(kind_dst: str, kind_src: str) -> PointOffset:
 #: The grasps that held their object through a collected Move (403-420 per kind) have it
 #: 17-18 mm or more in 99% of them (median 20-26 mm); the mugs' thin handles 8 mm (5%: 14 mm):
 #: the mugs kept the 10 mm all kinds had before, and are measured between the pads since
-#: (GRASP_HOLD_PADS_KIND). At 10 mm, Hammer Place's projection met a
+#: (GRASP_HOLD_PADS_KIND; the hammer too, since 1a67985). At 10 mm, Hammer Place's projection met a
 #: hand-over grasp's hand-above-the-box condition by sliding it 4 cm up the hammer, off the
 #: handle (7-9 mm deep), and it closed on nothing
 FINGER_GAP_E = ((0.0, 0.0, -0.0195), (0.0145, 0.036, 0.0305))
@@ -986,7 +986,7 @@ def open_above(kind: str) -> list[tuple[np.ndarray, float]]:
 def grasp_clear(kind: str) -> GraspClear:
     """The open gripper's boxes (gfc.skills.regrasp.GRIPPER_BOXES_E) clear of a kind's parts,
     its finger gap (for GRASP_HOLD_PADS_KIND, the space between its pads) closing on one of
-    them."""
+    them, square across a bar (for GRASP_ALONG_KINDS, also off the bar's long axis)."""
     from gfc.skills.regrasp import GRIPPER_BOXES_E
 
     hold_E, depth = ((FINGER_PADS_E, GRASP_HOLD_PADS_KIND[kind]) if kind in GRASP_HOLD_PADS_KIND
