@@ -677,14 +677,13 @@ class _Builder:
                 # ranking's placements_clear, as a constraint): of Hammer Nail v2's
                 # executions at 1a67985 (24 trials) that reached the hammer's place into
                 # box1, 6 of 14 failed with the hand or a finger in a wall
-                from gfc.skills.place import box_walls_O, hand_boxes_E
+                from gfc.skills.place import hand_boxes_E
 
-                X_W_box = gm.vec9_to_pose(np.asarray(self.graph.nodes[pre_box].observed,
-                                                     dtype=float))
-                walls_W = [(X_W_box @ X, h) for X, h in box_walls_O(kind_t)]
                 self.graph.spatial.append(SpatialFactor(
                     f"hand clear of {target}'s walls ({c.arm}) @{c.step}",
-                    (b.nodes["effect_ee"],), GraspClear(hand_boxes_E(), walls_W, 0.0), CW))
+                    (b.nodes["effect_ee"],),
+                    grasp_clear_of_walls(np.eye(4), self.scene.object(target), hand_boxes_E()),
+                    CW))
         if c.skill == "place" and "effect_obj" in b.nodes and not covering(
                 self.kinds[c.args["obj"]], self.kinds[c.args["target"]]):
             # the placed object rests flat (a cube on any face, the others as designed): a
@@ -952,8 +951,7 @@ FINGER_PADS_E = ((0.0, 0.0, -0.0016), (0.0088, 0.036, 0.0088))
 #: The hammer: of 196 grasps executed in Hammer Place scenes 200-207 (every candidate's pick
 #: and hand-over; 200-203 planned twice), the picks reaching 12 mm or more into the pads
 #: slipped 0 times in 67, those under it 11 in 44; the receiving hand's 2 in 45 and 14 in
-#: 40. At 15 mm into the gap, a
-#: grasp from above has 11 mm between the pads
+#: 40. At 15 mm into the gap, a grasp from above has 11 mm between the pads
 GRASP_HOLD_PADS_KIND = {"mug_pink": 0.008, "mug_green": 0.008, "hammer": 0.012}
 #: m off the middle between the fingers (along the closing axis) that a grasp may hold the
 #: centre line of the part it closes on. Hand-over grasps of Hammer Place were planned a median
@@ -998,15 +996,18 @@ def grasp_clear(kind: str) -> GraspClear:
                       along_cos=BAR_ALONG_COS if kind in GRASP_ALONG_KINDS else None)
 
 
-def grasp_clear_of_walls(X_WO: np.ndarray, box: ObjectSpec) -> GraspClear:
-    """The open gripper's boxes clear of the walls of ``box``, for a grasp X_OG of an object
-    that rests in it at X_WO: the walls in the object's frame."""
+def grasp_clear_of_walls(X_WO: np.ndarray, box: ObjectSpec,
+                         boxes_E: Sequence[tuple[Sequence[float], Sequence[float]]] | None = None
+                         ) -> GraspClear:
+    """The open gripper's boxes (or ``boxes_E``) clear of the walls of ``box``, for a grasp
+    X_OG of an object that rests in it at X_WO: the walls in the object's frame (in W for
+    X_WO the identity, on a gripper pose X_WE)."""
     from gfc.skills.place import box_walls_O
     from gfc.skills.regrasp import GRIPPER_BOXES_E
 
     X_OW = gm.inverse(X_WO)
     walls = [(X_OW @ box.X_WO @ X, h) for X, h in box_walls_O(box.kind)]
-    return GraspClear(GRIPPER_BOXES_E, walls, 0.0)
+    return GraspClear(GRIPPER_BOXES_E if boxes_E is None else boxes_E, walls, 0.0)
 
 
 #: m a footprint placed on the table keeps in from the table's edges
